@@ -1,0 +1,21 @@
+# The two commands of the README: `make demo` and `make test`. Both bootstrap .venv first.
+VENV := .venv
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench
+
+$(STAMP): pyproject.toml scripts/bootstrap.sh
+	./scripts/bootstrap.sh
+
+demo: $(STAMP)
+	$(VENV)/bin/swatchlab demo --demosaic half
+
+test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/python -m pytest
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+bench: $(STAMP)
+	$(VENV)/bin/python benchmarks/ingest_throughput.py

@@ -1,0 +1,63 @@
+"""The catalogue's schema as forward migrations: MIGRATIONS[i] takes version i to i + 1.
+
+Append a migration for every change; never edit one that has shipped.
+"""
+
+MIGRATIONS: tuple[str, ...] = (
+    # 0 -> 1: sessions, their manifests, shots, stored objects, ingested images.
+    """
+    CREATE TABLE sessions (
+        id          INTEGER PRIMARY KEY,
+        name        TEXT NOT NULL UNIQUE,
+        created_at  TEXT NOT NULL
+    );
+    CREATE TABLE manifests (
+        id          INTEGER PRIMARY KEY,
+        session_id  INTEGER NOT NULL REFERENCES sessions(id),
+        sha256      TEXT NOT NULL,
+        root        TEXT NOT NULL,
+        text        TEXT NOT NULL,
+        created_at  TEXT NOT NULL,
+        UNIQUE (session_id, sha256, root)
+    );
+    CREATE TABLE shots (
+        id             INTEGER PRIMARY KEY,
+        manifest_id    INTEGER NOT NULL REFERENCES manifests(id),
+        shot_index     INTEGER NOT NULL,
+        file           TEXT NOT NULL,
+        role           TEXT NOT NULL CHECK (role IN ('chart', 'sample', 'dark')),
+        material       TEXT,
+        split          TEXT CHECK (split IN ('fit', 'holdout')),
+        configuration  TEXT NOT NULL,
+        UNIQUE (manifest_id, shot_index)
+    );
+    CREATE TABLE objects (
+        sha256      TEXT PRIMARY KEY,
+        bytes       INTEGER NOT NULL,
+        created_at  TEXT NOT NULL
+    );
+    CREATE TABLE images (
+        id                INTEGER PRIMARY KEY,
+        shot_id           INTEGER NOT NULL REFERENCES shots(id),
+        raw_sha256        TEXT NOT NULL,
+        raw_bytes         INTEGER NOT NULL,
+        recipe            TEXT NOT NULL,
+        object_sha256     TEXT NOT NULL REFERENCES objects(sha256),
+        mask_sha256       TEXT REFERENCES objects(sha256),
+        width             INTEGER NOT NULL,
+        height            INTEGER NOT NULL,
+        iso               REAL NOT NULL,
+        exposure_s        REAL NOT NULL,
+        f_number          REAL NOT NULL,
+        scale             REAL NOT NULL,
+        clipped_fraction  REAL NOT NULL,
+        dark_image_id     INTEGER REFERENCES images(id),
+        seconds           REAL NOT NULL,
+        created_at        TEXT NOT NULL,
+        UNIQUE (shot_id, raw_sha256, recipe)
+    );
+    CREATE INDEX images_by_shot ON images(shot_id);
+    """,
+)
+
+SCHEMA_VERSION = len(MIGRATIONS)

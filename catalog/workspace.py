@@ -1,0 +1,274 @@
+"""A workspace folder: catalog.sqlite (WAL, foreign keys, migrations) beside the object store.
+
+Only the coordinating process writes the catalogue. A row that names an object
+is committed only once that object is on disk, so a crash at any moment leaves
+either nothing or a whole, consistent record.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sqlite3
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+from catalog.object_store import ObjectStore, content_sha256
+from catalog.schema import MIGRATIONS, SCHEMA_VERSION
+
+WORKSPACE_ENV = "SWATCHLAB_WORKSPACE"
+DEFAULT_WORKSPACE = "swatchlab-workspace"
+
+
+def default_workspace_path() -> Path:
+    """$SWATCHLAB_WORKSPACE, else ./swatchlab-workspace."""
+    return Path(os.environ.get(WORKSPACE_ENV) or DEFAULT_WORKSPACE)
+
+
+def utc_now() -> str:
+    return datetime.now(UTC).isoformat(timespec="microseconds")
+
+
+@dataclass(frozen=True)
+class ImageRecord:
+    """One ingested image version, as it crosses from ingest into the catalogue."""
+
+    shot_id: int
+    raw_sha256: str
+    raw_bytes: int
+    recipe: dict
+    object_sha256: str
+    object_bytes: int
+    mask_sha256: str | None
+    mask_bytes: int
+    width: int
+    height: int
+    iso: float
+    exposure_s: float
+    f_number: float
+    scale: float
+    clipped_fraction: float
+    dark_image_id: int | None
+    seconds: float
+
+
+@dataclass
+class VerifyReport:
+    """What `Workspace.verify` found; `ok` when nothing is wrong."""
+
+    objects_checked: int = 0
+    missing: list[str] = field(default_factory=list)
+    orphaned: list[str] = field(default_factory=list)
+    corrupt: list[str] = field(default_factory=list)
+    temporaries: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not (self.missing or self.orphaned or self.corrupt or self.temporaries)
+
+
+class Workspace:
+    """The catalogue and object store under `root`, created on first use."""
+
+    def __init__(self, root: str | os.PathLike) -> None:
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.objects = ObjectStore(self.root / "objects")
+        self.db = sqlite3.connect(self.root / "catalog.sqlite", timeout=30.0, isolation_level=None)
+        self.db.row_factory = sqlite3.Row
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA foreign_keys=ON")
+        self.db.execute("PRAGMA busy_timeout=30000")
+        self.db.execute("PRAGMA synchronous=FULL")
+        self._migrate()
+
+    def close(self) -> None:
+        self.db.close()
+
+    def __enter__(self) -> Workspace:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def schema_version(self) -> int:
+        return self.db.execute("PRAGMA user_version").fetchone()[0]
+
+    def _migrate(self) -> None:
+        self.db.execute("BEGIN IMMEDIATE")
+        try:
+            version = self.schema_version
+            if version > SCHEMA_VERSION:
+                raise RuntimeError(
+                    f"workspace {self.root}: catalogue schema version {version} is newer than this "
+                    f"swatchlab understands ({SCHEMA_VERSION}); upgrade swatchlab"
+                )
+            for step in range(version, SCHEMA_VERSION):
+                for statement in MIGRATIONS[step].split(";"):
+                    if statement.strip():
+                        self.db.execute(statement)
+                self.db.execute(f"PRAGMA user_version = {step + 1}")
+            self.db.execute("COMMIT")
+        except BaseException:
+            self.db.execute("ROLLBACK")
+            raise
+
+    # -- sessions, manifests, shots ------------------------------------------------
+
+    def record_manifest(self, session_name: str, root: str, text: str, sha256: str) -> tuple[int, int]:
+        """(session_id, manifest_id) for this manifest text, created when new."""
+        with self._transaction():
+            self.db.execute("INSERT OR IGNORE INTO sessions(name, created_at) VALUES (?, ?)", (session_name, utc_now()))
+            session_id = self.db.execute("SELECT id FROM sessions WHERE name = ?", (session_name,)).fetchone()[0]
+            self.db.execute(
+                "INSERT OR IGNORE INTO manifests(session_id, sha256, root, text, created_at) VALUES (?, ?, ?, ?, ?)",
+                (session_id, sha256, root, text, utc_now()),
+            )
+            manifest_id = self.db.execute(
+                "SELECT id FROM manifests WHERE session_id = ? AND sha256 = ? AND root = ?",
+                (session_id, sha256, root),
+            ).fetchone()[0]
+        return session_id, manifest_id
+
+    def record_shot(
+        self,
+        manifest_id: int,
+        shot_index: int,
+        *,
+        file: str,
+        role: str,
+        material: str | None,
+        split: str | None,
+        configuration: dict,
+    ) -> int:
+        """The shot row for (manifest, index), created when new."""
+        with self._transaction():
+            self.db.execute(
+                "INSERT OR IGNORE INTO shots(manifest_id, shot_index, file, role, material, split, configuration)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?)",
+                (manifest_id, shot_index, file, role, material, split, json.dumps(configuration, sort_keys=True)),
+            )
+            return self.db.execute(
+                "SELECT id FROM shots WHERE manifest_id = ? AND shot_index = ?", (manifest_id, shot_index)
+            ).fetchone()[0]
+
+    # -- images ----------------------------------------------------------------------
+
+    def find_image(self, shot_id: int, raw_sha256: str, recipe: dict) -> sqlite3.Row | None:
+        """The image of this shot made from these raw bytes with this recipe, if any."""
+        return self.db.execute(
+            "SELECT * FROM images WHERE shot_id = ? AND raw_sha256 = ? AND recipe = ?",
+            (shot_id, raw_sha256, json.dumps(recipe, sort_keys=True)),
+        ).fetchone()
+
+    def images_of_file(self, session_id: int, file: str) -> list[sqlite3.Row]:
+        """Every image ingested under this file name in this session, under any manifest version, oldest first."""
+        return self.db.execute(
+            "SELECT images.* FROM images JOIN shots ON images.shot_id = shots.id"
+            " JOIN manifests ON shots.manifest_id = manifests.id"
+            " WHERE manifests.session_id = ? AND shots.file = ? ORDER BY images.id",
+            (session_id, file),
+        ).fetchall()
+
+    def latest_raw_sha256(self, session_id: int, file: str) -> str | None:
+        """The raw file hash of the newest image ingested under this file name in this session."""
+        row = self.db.execute(
+            "SELECT images.raw_sha256 FROM images JOIN shots ON images.shot_id = shots.id"
+            " JOIN manifests ON shots.manifest_id = manifests.id"
+            " WHERE manifests.session_id = ? AND shots.file = ? ORDER BY images.id DESC LIMIT 1",
+            (session_id, file),
+        ).fetchone()
+        return row[0] if row else None
+
+    def add_image(self, record: ImageRecord) -> int:
+        """Insert an image version; its objects must already be in the store."""
+        for sha256 in (record.object_sha256, record.mask_sha256):
+            if sha256 is not None and not self.objects.exists(sha256):
+                raise RuntimeError(f"object {sha256} is not in the store; refusing to catalogue it")
+        with self._transaction():
+            for sha256, size in ((record.object_sha256, record.object_bytes), (record.mask_sha256, record.mask_bytes)):
+                if sha256 is not None:
+                    self.db.execute(
+                        "INSERT OR IGNORE INTO objects(sha256, bytes, created_at) VALUES (?, ?, ?)",
+                        (sha256, size, utc_now()),
+                    )
+            cursor = self.db.execute(
+                "INSERT INTO images(shot_id, raw_sha256, raw_bytes, recipe, object_sha256, mask_sha256, width, height,"
+                " iso, exposure_s, f_number, scale, clipped_fraction, dark_image_id, seconds, created_at)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    record.shot_id,
+                    record.raw_sha256,
+                    record.raw_bytes,
+                    json.dumps(record.recipe, sort_keys=True),
+                    record.object_sha256,
+                    record.mask_sha256,
+                    record.width,
+                    record.height,
+                    record.iso,
+                    record.exposure_s,
+                    record.f_number,
+                    record.scale,
+                    record.clipped_fraction,
+                    record.dark_image_id,
+                    record.seconds,
+                    utc_now(),
+                ),
+            )
+            return cursor.lastrowid
+
+    def images_of_session(self, session_name: str) -> list[sqlite3.Row]:
+        """The newest image of every shot of the session's newest manifest, in shot order."""
+        return self.db.execute(
+            "SELECT shots.shot_index, shots.file, shots.role, shots.material, shots.split, shots.configuration,"
+            " images.* FROM shots JOIN images ON images.id = ("
+            "   SELECT MAX(id) FROM images WHERE images.shot_id = shots.id)"
+            " WHERE shots.manifest_id = (SELECT MAX(manifests.id) FROM manifests JOIN sessions"
+            "   ON manifests.session_id = sessions.id WHERE sessions.name = ?)"
+            " ORDER BY shots.shot_index",
+            (session_name,),
+        ).fetchall()
+
+    # -- integrity -------------------------------------------------------------------
+
+    def verify(self, *, rehash: bool = False) -> VerifyReport:
+        """Check that every catalogued object exists (and, with `rehash`, still hashes to its name),
+        that no stored object is unreferenced, and that no temp file is left behind."""
+        report = VerifyReport()
+        referenced = {row[0] for row in self.db.execute("SELECT sha256 FROM objects")}
+        used = {
+            sha
+            for row in self.db.execute("SELECT object_sha256, mask_sha256 FROM images")
+            for sha in row
+            if sha is not None
+        }
+        stored = self.objects.all_ids()
+        report.objects_checked = len(stored)
+        report.missing = sorted(referenced - stored)
+        report.orphaned = sorted((stored - referenced) | (referenced - used))
+        report.temporaries = sorted(str(p) for p in self.objects.tmp_dir.iterdir())
+        if rehash:
+            for sha256 in sorted(stored & referenced):
+                try:
+                    ok = content_sha256(self.objects.get(sha256)) == sha256
+                except Exception:  # a truncated or unreadable file is exactly what this looks for
+                    ok = False
+                if not ok:
+                    report.corrupt.append(sha256)
+        return report
+
+    def _transaction(self):
+        return _Transaction(self.db)
+
+
+class _Transaction:
+    def __init__(self, db: sqlite3.Connection) -> None:
+        self.db = db
+
+    def __enter__(self) -> None:
+        self.db.execute("BEGIN IMMEDIATE")
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.db.execute("COMMIT" if exc_type is None else "ROLLBACK")

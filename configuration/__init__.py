@@ -1,0 +1,31 @@
+"""What a photograph and its renderings share: camera, light, placement, and the material's description.
+
+Pure data (frozen dataclasses, numpy at most), importable by every stage and
+by remote render workers, so it sits below the catalogue.
+"""
+
+from configuration.configuration import (
+    Camera,
+    ChartPlacement,
+    Configuration,
+    Light,
+    SamplePlacement,
+    Spectrum,
+)
+from configuration.materials import (
+    FIBER_PARAMETER_DOMAIN,
+    MATERIAL_PRESETS,
+    MaterialSpec,
+)
+
+__all__ = [
+    "FIBER_PARAMETER_DOMAIN",
+    "MATERIAL_PRESETS",
+    "Camera",
+    "ChartPlacement",
+    "Configuration",
+    "Light",
+    "MaterialSpec",
+    "SamplePlacement",
+    "Spectrum",
+]

@@ -1,0 +1,30 @@
+"""How a session names a material: a preset of the fiber model, or traced geometry, with parameter overrides.
+
+The parameter domain is the seed's Section 3 (the ranges of the rescaling
+curves), with beta_TT narrowed to [10 deg, 45 deg] as the paper states.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+MATERIAL_PRESETS = ("fleece", "gabardine", "silk", "velvet", "twill", "cotton")
+
+# name -> (low, high, is_rgb): C_* are RGB albedos, the widths scalar angles in degrees.
+FIBER_PARAMETER_DOMAIN: dict[str, tuple[float, float, bool]] = {
+    "c_r": (0.001, 0.999, True),
+    "beta_r_deg": (1.0, 10.0, False),
+    "c_tt": (0.001, 0.999, True),
+    "beta_tt_deg": (10.0, 45.0, False),
+    "gamma_tt_deg": (1.0, 45.0, False),
+}
+
+
+@dataclass(frozen=True)
+class MaterialSpec:
+    """A material of a session: a preset name or a geometry file, and fiber parameter overrides."""
+
+    name: str
+    preset: str | None = None
+    geometry_file: str | None = None
+    parameters: dict = field(default_factory=dict)

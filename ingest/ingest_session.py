@@ -1,0 +1,331 @@
+"""Ingest a capture session into a workspace: decode every shot, store its image, catalogue it.
+
+Shots are decoded in worker processes (`jobs`), which also write their image
+objects into the store (content-addressed, so a duplicate write is harmless);
+only this coordinating process writes the catalogue, one transaction per image,
+after the image's objects are on disk. Dark frames go first so that the shots
+they match (same ISO and shutter time) can subtract them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from catalog import ObjectStore, Workspace
+from catalog.workspace import ImageRecord
+from ingest.exposure import exposure_scale, resolve_exposure
+from ingest.manifest import CaptureSession, Exposure, ExposureOverride, Shot
+from ingest.raw_decode import CLIP_FRACTION, RawDecodeError, RawFile
+
+RECIPE_VERSION = 1
+_DARK_MATCH_TOLERANCE = 0.01
+
+
+@dataclass(frozen=True)
+class DarkFrame:
+    """A dark shot that other shots may subtract."""
+
+    file: str
+    path: str
+    raw_sha256: str
+    exposure: Exposure
+    image_id: int
+
+
+@dataclass(frozen=True)
+class ShotTask:
+    """Everything a worker needs to ingest one shot (picklable, no catalogue)."""
+
+    index: int
+    file: str
+    path: str
+    demosaic: str
+    compression: str
+    store_root: str
+    reference: Exposure
+    override: ExposureOverride
+    darks: tuple[DarkFrame, ...]
+    known: frozenset[tuple[str, str]]  # (raw_sha256, recipe json) already in the catalogue
+
+
+@dataclass(frozen=True)
+class ShotResult:
+    """What a worker did: either a new image in the store, or the name of an image already catalogued."""
+
+    index: int
+    raw_sha256: str = ""
+    raw_bytes: int = 0
+    recipe: dict = field(default_factory=dict)
+    already_known: bool = False
+    exposure: Exposure | None = None
+    scale: float = 0.0
+    object_sha256: str | None = None
+    object_bytes: int = 0
+    mask_sha256: str | None = None
+    mask_bytes: int = 0
+    width: int = 0
+    height: int = 0
+    clipped_fraction: float = 0.0
+    dark: DarkFrame | None = None
+    seconds: float = 0.0
+    error: str | None = None
+
+
+@dataclass
+class ShotOutcome:
+    """One line of the ingest report."""
+
+    file: str
+    status: str  # ingested | unchanged | failed
+    image: str | None = None
+    image_path: str | None = None
+    scale: float | None = None
+    clipped_fraction: float | None = None
+    changed: bool = False
+    dark: str | None = None
+    error: str | None = None
+
+
+@dataclass
+class IngestReport:
+    session: str
+    shots: list[ShotOutcome]
+    seconds: float = 0.0
+
+    @property
+    def failed(self) -> int:
+        return sum(outcome.status == "failed" for outcome in self.shots)
+
+    def to_dict(self) -> dict:
+        return {"session": self.session, "shots": [asdict(outcome) for outcome in self.shots]}
+
+
+def _match_dark(exposure: Exposure, darks: Iterable[DarkFrame]) -> DarkFrame | None:
+    for dark in darks:
+        if (
+            abs(dark.exposure.iso - exposure.iso) <= _DARK_MATCH_TOLERANCE * exposure.iso
+            and abs(dark.exposure.exposure_s - exposure.exposure_s) <= _DARK_MATCH_TOLERANCE * exposure.exposure_s
+        ):
+            return dark
+    return None
+
+
+def recipe_key(recipe: dict) -> str:
+    return json.dumps(recipe, sort_keys=True)
+
+
+def ingest_shot(task: ShotTask) -> ShotResult:
+    """Decode one shot and store its image and mask; runs in a worker process."""
+    started = time.perf_counter()
+    try:
+        with open(task.path, "rb") as handle:
+            data = handle.read()
+    except FileNotFoundError:
+        return ShotResult(task.index, error=f"not found in {Path(task.path).parent}")
+    except OSError as error:
+        return ShotResult(task.index, error=f"cannot read: {error.strerror or error}")
+    raw_sha256 = hashlib.sha256(data).hexdigest()
+    try:
+        with RawFile(data, task.file) as raw:
+            exposure = resolve_exposure(raw.exposure, task.override)
+            dark = _match_dark(exposure, task.darks)
+            recipe = {
+                "version": RECIPE_VERSION,
+                "demosaic": task.demosaic,
+                "clip_fraction": CLIP_FRACTION,
+                "exposure": asdict(exposure),
+                "reference_exposure": asdict(task.reference),
+                "dark_raw_sha256": dark.raw_sha256 if dark else None,
+            }
+            scale = exposure_scale(exposure, task.reference)
+            common = dict(
+                raw_sha256=raw_sha256, raw_bytes=len(data), recipe=recipe, exposure=exposure, scale=scale, dark=dark
+            )
+            if (raw_sha256, recipe_key(recipe)) in task.known:
+                return ShotResult(task.index, already_known=True, **common)
+            if dark is not None:
+                with RawFile.open(dark.path) as dark_raw:
+                    raw.subtract_dark(dark_raw)
+            image = raw.decode(task.demosaic, scale=scale)
+    except (RawDecodeError, ValueError) as error:
+        return ShotResult(task.index, raw_sha256=raw_sha256, raw_bytes=len(data), error=str(error))
+    store = ObjectStore(task.store_root)
+    object_sha256, object_bytes = store.put({"RGB": image.rgb}, compression=task.compression)
+    mask_sha256, mask_bytes = None, 0
+    if image.clipped.any():
+        # Mostly zeros: ZIP makes it small and costs little.
+        mask_sha256, mask_bytes = store.put({"Y": image.clipped.astype(np.float16)}, compression="zip")
+    return ShotResult(
+        task.index,
+        object_sha256=object_sha256,
+        object_bytes=object_bytes,
+        mask_sha256=mask_sha256,
+        mask_bytes=mask_bytes,
+        width=image.rgb.shape[1],
+        height=image.rgb.shape[0],
+        clipped_fraction=image.clipped_fraction,
+        seconds=time.perf_counter() - started,
+        **common,
+    )
+
+
+def _run_tasks(tasks: list[ShotTask], jobs: int) -> Iterable[ShotResult]:
+    if jobs <= 1 or len(tasks) <= 1:
+        for task in tasks:
+            yield ingest_shot(task)
+        return
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context) as pool:
+        futures = {pool.submit(ingest_shot, task): task for task in tasks}
+        for future in as_completed(futures):
+            try:
+                yield future.result()
+            except BrokenProcessPool:
+                yield ShotResult(futures[future].index, error="the worker process died while decoding it")
+
+
+def ingest_session(
+    session: CaptureSession,
+    workspace: Workspace,
+    *,
+    demosaic: str = "half",
+    jobs: int = 1,
+    compression: str = "none",
+    on_progress: Callable[[ShotOutcome], None] | None = None,
+) -> IngestReport:
+    """Ingest every shot of `session`; failed shots are reported, the good ones kept."""
+    started = time.perf_counter()
+    workspace.objects.sweep_temporaries()
+    session_id, manifest_id = workspace.record_manifest(session.name, str(session.root), session.text, session.sha256)
+    shot_ids = {
+        shot.index: workspace.record_shot(
+            manifest_id,
+            shot.index,
+            file=shot.file,
+            role=shot.role,
+            material=shot.material,
+            split=shot.split,
+            configuration=shot.configuration.to_dict() if shot.configuration else None,
+        )
+        for shot in session.shots
+    }
+    outcomes: dict[int, ShotOutcome] = {}
+    darks: dict[int, DarkFrame] = {}
+    by_index = {shot.index: shot for shot in session.shots}
+
+    def make_task(shot: Shot) -> ShotTask:
+        known = frozenset((row["raw_sha256"], row["recipe"]) for row in workspace.images_of_file(session_id, shot.file))
+        return ShotTask(
+            index=shot.index,
+            file=shot.file,
+            path=str(session.root / shot.file),
+            demosaic=demosaic,
+            compression=compression,
+            store_root=str(workspace.objects.root),
+            reference=session.reference_exposure,
+            override=shot.exposure,
+            darks=tuple(darks[i] for i in sorted(darks)) if shot.role != "dark" else (),
+            known=known,
+        )
+
+    for dark_phase in (True, False):
+        shots = [shot for shot in session.shots if (shot.role == "dark") == dark_phase]
+        previous = {shot.index: workspace.latest_raw_sha256(session_id, shot.file) for shot in shots}
+        for result in _run_tasks([make_task(shot) for shot in shots], jobs):
+            shot = by_index[result.index]
+            outcome, image_id = _record(workspace, shot_ids[shot.index], session_id, shot, result, previous[shot.index])
+            outcomes[shot.index] = outcome
+            if dark_phase and image_id is not None:
+                darks[shot.index] = DarkFrame(
+                    shot.file, str(session.root / shot.file), result.raw_sha256, result.exposure, image_id
+                )
+            if on_progress:
+                on_progress(outcome)
+    return IngestReport(
+        session=session.name,
+        shots=[outcomes[shot.index] for shot in session.shots],
+        seconds=time.perf_counter() - started,
+    )
+
+
+def _record(
+    workspace: Workspace, shot_id: int, session_id: int, shot: Shot, result: ShotResult, previous_raw: str | None
+) -> tuple[ShotOutcome, int | None]:
+    """Catalogue a worker's result; returns the report line and the image id (None when it failed)."""
+    if result.error is not None:
+        return ShotOutcome(file=shot.file, status="failed", error=result.error), None
+    key = recipe_key(result.recipe)
+    same = [
+        row
+        for row in workspace.images_of_file(session_id, shot.file)
+        if row["raw_sha256"] == result.raw_sha256 and row["recipe"] == key
+    ]
+    mine = next((row for row in same if row["shot_id"] == shot_id), None)
+    status = "unchanged"
+    if mine is None:
+        if result.already_known:
+            # Same bytes and recipe under an earlier version of the manifest: link that image to this shot.
+            source = same[0]
+            record = ImageRecord(
+                shot_id=shot_id,
+                raw_sha256=result.raw_sha256,
+                raw_bytes=result.raw_bytes,
+                recipe=result.recipe,
+                object_sha256=source["object_sha256"],
+                object_bytes=0,
+                mask_sha256=source["mask_sha256"],
+                mask_bytes=0,
+                width=source["width"],
+                height=source["height"],
+                iso=source["iso"],
+                exposure_s=source["exposure_s"],
+                f_number=source["f_number"],
+                scale=source["scale"],
+                clipped_fraction=source["clipped_fraction"],
+                dark_image_id=source["dark_image_id"],
+                seconds=source["seconds"],
+            )
+        else:
+            status = "ingested"
+            record = ImageRecord(
+                shot_id=shot_id,
+                raw_sha256=result.raw_sha256,
+                raw_bytes=result.raw_bytes,
+                recipe=result.recipe,
+                object_sha256=result.object_sha256,
+                object_bytes=result.object_bytes,
+                mask_sha256=result.mask_sha256,
+                mask_bytes=result.mask_bytes,
+                width=result.width,
+                height=result.height,
+                iso=result.exposure.iso,
+                exposure_s=result.exposure.exposure_s,
+                f_number=result.exposure.f_number,
+                scale=result.scale,
+                clipped_fraction=result.clipped_fraction,
+                dark_image_id=result.dark.image_id if result.dark else None,
+                seconds=result.seconds,
+            )
+        workspace.add_image(record)
+        mine = workspace.find_image(shot_id, result.raw_sha256, result.recipe)
+    outcome = ShotOutcome(
+        file=shot.file,
+        status=status,
+        image=mine["object_sha256"],
+        image_path=str(workspace.objects.path(mine["object_sha256"])),
+        scale=mine["scale"],
+        clipped_fraction=mine["clipped_fraction"],
+        changed=previous_raw is not None and previous_raw != result.raw_sha256,
+        dark=result.dark.file if result.dark else None,
+    )
+    return outcome, mine["id"]

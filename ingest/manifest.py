@@ -1,0 +1,491 @@
+"""Read and validate a capture session's `session.toml` into a `CaptureSession`.
+
+Every problem is collected before anything is written, and each message names
+the manifest, the field (`shots[3].camera.fov_deg`) and what was expected.
+Unknown keys are errors: a typo must not pass silently.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from configuration import (
+    FIBER_PARAMETER_DOMAIN,
+    MATERIAL_PRESETS,
+    Camera,
+    ChartPlacement,
+    Configuration,
+    Light,
+    MaterialSpec,
+    SamplePlacement,
+    Spectrum,
+)
+
+MANIFEST_NAME = "session.toml"
+ROLES = ("chart", "sample", "dark")
+SPLITS = ("fit", "holdout")
+CHART_REFERENCES = ("BabelColor Average", "ColorChecker 2005", "ColorChecker N Ohta", "ISO 17321-1")
+# The classic 24-patch ColorChecker: 11 x 8.5 inches.
+CHART_SIZE_M = (0.2794, 0.2159)
+
+_CAMERA_KEYS = ("position", "target", "up", "fov_deg", "focal_length_mm", "sensor_width_mm")
+_INTRINSIC_KEYS = ("fov_deg", "focal_length_mm", "sensor_width_mm")
+_LIGHT_KEYS = ("position", "spectrum", "intensity_w_sr")
+_CHART_KEYS = ("center_m", "rotation_deg", "size_m", "reference", "corners_px")
+_EXPOSURE_KEYS = ("iso", "exposure_s", "f_number")
+
+
+class ManifestError(ValueError):
+    """An invalid manifest; `problems` lists every fault found, one line each."""
+
+    def __init__(self, path: Path, problems: list[str]) -> None:
+        self.path = path
+        self.problems = problems
+        super().__init__("\n".join(f"{path}: {p}" for p in problems))
+
+
+@dataclass(frozen=True)
+class Exposure:
+    """ISO, shutter time and aperture of a photograph."""
+
+    iso: float
+    exposure_s: float
+    f_number: float
+
+
+@dataclass(frozen=True)
+class ExposureOverride:
+    """Exposure metadata from the manifest, for files that lack it; None where not given."""
+
+    iso: float | None = None
+    exposure_s: float | None = None
+    f_number: float | None = None
+
+
+@dataclass(frozen=True)
+class Shot:
+    """One photograph of the session and its resolved configuration (None for dark frames)."""
+
+    index: int
+    file: str
+    role: str
+    material: str | None
+    split: str | None
+    configuration: Configuration | None
+    exposure: ExposureOverride
+
+
+@dataclass(frozen=True)
+class CaptureSession:
+    """A validated session manifest."""
+
+    name: str
+    root: Path
+    manifest_path: Path
+    text: str
+    sha256: str
+    reference_exposure: Exposure
+    sample_size_m: tuple[float, float]
+    materials: dict[str, MaterialSpec]
+    shots: tuple[Shot, ...]
+
+
+class _Problems:
+    def __init__(self) -> None:
+        self.items: list[str] = []
+
+    def add(self, where: str, message: str) -> None:
+        self.items.append(f"{where}: {message}")
+
+
+def _describe(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+class _Fields:
+    """Typed access to one TOML table; records a problem and returns None on a bad value."""
+
+    def __init__(self, table, where: str, allowed: tuple[str, ...], problems: _Problems) -> None:
+        self.where = where
+        self.problems = problems
+        if not isinstance(table, dict):
+            problems.add(where, f"expected a table, got {_describe(table)}")
+            table = {}
+        self.table = table
+        for key in table:
+            if key not in allowed:
+                problems.add(f"{self._path(key)}", f"unknown key (expected one of: {', '.join(allowed)})")
+
+    def _path(self, key: str) -> str:
+        return f"{self.where}.{key}" if self.where else key
+
+    def has(self, key: str) -> bool:
+        return key in self.table
+
+    def _bad(self, key: str, expected: str) -> None:
+        self.problems.add(self._path(key), f"expected {expected}, got {_describe(self.table[key])}")
+
+    def _missing(self, key: str, required: bool) -> bool:
+        if key in self.table:
+            return False
+        if required:
+            self.problems.add(self._path(key), "missing (required)")
+        return True
+
+    def text(self, key: str, *, required: bool = False, choices: tuple[str, ...] | None = None) -> str | None:
+        if self._missing(key, required):
+            return None
+        value = self.table[key]
+        if not isinstance(value, str) or not value.strip():
+            self._bad(key, "a non-empty string")
+            return None
+        if choices is not None and value not in choices:
+            self._bad(key, f"one of {', '.join(choices)}")
+            return None
+        return value
+
+    def number(self, key: str, *, required: bool = False, low=None, high=None, open_low=False) -> float | None:
+        if self._missing(key, required):
+            return None
+        value = self.table[key]
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            self._bad(key, "a number")
+            return None
+        too_low = low is not None and (value <= low if open_low else value < low)
+        if too_low or (high is not None and value > high):
+            bracket = "(" if open_low else "["
+            self._bad(
+                key,
+                f"a number in {bracket}{low if low is not None else '-inf'}, {high if high is not None else 'inf'}]",
+            )
+            return None
+        return float(value)
+
+    def vector(self, key: str, length: int, *, required: bool = False, positive: bool = False) -> tuple | None:
+        if self._missing(key, required):
+            return None
+        value = self.table[key]
+        ok = (
+            isinstance(value, list)
+            and len(value) == length
+            and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        )
+        if ok and positive:
+            ok = all(v > 0 for v in value)
+        if not ok:
+            self._bad(key, f"a list of {length} {'positive ' if positive else ''}numbers")
+            return None
+        return tuple(float(v) for v in value)
+
+    def subtable(self, key: str) -> dict | None:
+        if key not in self.table:
+            return None
+        value = self.table[key]
+        if not isinstance(value, dict):
+            self._bad(key, "a table")
+            return None
+        return value
+
+
+def _read_spectrum(value, where: str, root: Path, problems: _Problems) -> Spectrum | None:
+    if not isinstance(value, str):
+        problems.add(where, f"expected 'D65', 'blackbody:KELVIN' or a CSV file name, got {_describe(value)}")
+        return None
+    if value.upper() == "D65":
+        return Spectrum(kind="d65")
+    if value.lower().startswith("blackbody:"):
+        try:
+            kelvin = float(value.split(":", 1)[1])
+        except ValueError:
+            kelvin = math.nan
+        if not (1000.0 <= kelvin <= 25000.0):
+            problems.add(where, f"expected blackbody:KELVIN with KELVIN in [1000, 25000], got {value!r}")
+            return None
+        return Spectrum(kind="blackbody", kelvin=kelvin)
+    path = root / value
+    if not path.is_file():
+        problems.add(where, f"spectrum file {value!r} not found in {root} (or use 'D65' or 'blackbody:KELVIN')")
+        return None
+    wavelengths, values = [], []
+    with open(path, newline="") as handle:
+        for line_number, row in enumerate(csv.reader(handle), start=1):
+            if not row or row[0].strip().startswith("#"):
+                continue
+            try:
+                nm, power = float(row[0]), float(row[1])
+            except (ValueError, IndexError):
+                if line_number == 1 and not wavelengths:
+                    continue  # a header line
+                problems.add(where, f"{value}:{line_number}: expected 'wavelength_nm,value', got {','.join(row)!r}")
+                return None
+            wavelengths.append(nm)
+            values.append(power)
+    if len(wavelengths) < 2 or any(b <= a for a, b in itertools.pairwise(wavelengths)):
+        problems.add(where, f"{value}: expected at least two rows with strictly increasing wavelength_nm")
+        return None
+    if any(v < 0 or not math.isfinite(v) for v in values):
+        problems.add(where, f"{value}: spectral values must be finite and >= 0")
+        return None
+    return Spectrum(kind="tabulated", wavelengths_nm=tuple(wavelengths), values=tuple(values))
+
+
+def _merge(defaults: dict | None, override: dict | None, intrinsic_keys: tuple[str, ...] = ()) -> dict:
+    merged = dict(defaults or {})
+    if override:
+        if any(k in override for k in intrinsic_keys):
+            for k in intrinsic_keys:
+                merged.pop(k, None)
+        merged.update(override)
+    return merged
+
+
+def _read_camera(table: dict, where: str, problems: _Problems) -> Camera | None:
+    fields = _Fields(table, where, _CAMERA_KEYS, problems)
+    position = fields.vector("position", 3, required=True)
+    target = fields.vector("target", 3, required=True)
+    up = fields.vector("up", 3) if fields.has("up") else (0.0, 0.0, 1.0)
+    fov = None
+    if fields.has("fov_deg"):
+        if fields.has("focal_length_mm") or fields.has("sensor_width_mm"):
+            problems.add(where, "give fov_deg, or focal_length_mm with sensor_width_mm, not both")
+        fov = fields.number("fov_deg", low=0.0, high=179.0, open_low=True)
+    elif fields.has("focal_length_mm") or fields.has("sensor_width_mm"):
+        focal = fields.number("focal_length_mm", required=True, low=0.0, open_low=True)
+        width = fields.number("sensor_width_mm", required=True, low=0.0, open_low=True)
+        if focal is not None and width is not None:
+            fov = Camera.fov_from_focal_length(focal, width)
+    else:
+        problems.add(where, "missing intrinsics: give fov_deg, or focal_length_mm with sensor_width_mm")
+    if position is None or target is None or up is None or fov is None:
+        return None
+    view = [t - p for t, p in zip(target, position, strict=True)]
+    view_length = math.sqrt(sum(v * v for v in view))
+    if view_length == 0.0:
+        problems.add(where, "position and target are the same point")
+        return None
+    up_length = math.sqrt(sum(u * u for u in up))
+    cosine = sum(v * u for v, u in zip(view, up, strict=True)) / (view_length * up_length) if up_length else 1.0
+    if abs(cosine) > 0.9999:
+        problems.add(f"{where}.up", "must not be parallel to the viewing direction (target - position)")
+        return None
+    return Camera(position=position, target=target, up=up, fov_deg=fov)
+
+
+def _read_light(table: dict, where: str, root: Path, problems: _Problems) -> Light | None:
+    fields = _Fields(table, where, _LIGHT_KEYS, problems)
+    position = fields.vector("position", 3, required=True)
+    spectrum = (
+        _read_spectrum(table["spectrum"], f"{where}.spectrum", root, problems)
+        if fields.has("spectrum")
+        else Spectrum("d65")
+    )
+    intensity = fields.number("intensity_w_sr", low=0.0, open_low=True) if fields.has("intensity_w_sr") else 1.0
+    if position is None or spectrum is None or intensity is None:
+        return None
+    return Light(position=position, spectrum=spectrum, intensity_w_sr=intensity)
+
+
+def _read_chart(table: dict, where: str, problems: _Problems) -> ChartPlacement | None:
+    fields = _Fields(table, where, _CHART_KEYS, problems)
+    center = fields.vector("center_m", 3) if fields.has("center_m") else (0.0, 0.0, 0.0)
+    rotation = fields.number("rotation_deg", low=-360.0, high=360.0) if fields.has("rotation_deg") else 0.0
+    size = fields.vector("size_m", 2, positive=True) if fields.has("size_m") else CHART_SIZE_M
+    reference = fields.text("reference", choices=CHART_REFERENCES) if fields.has("reference") else CHART_REFERENCES[0]
+    corners = None
+    if fields.has("corners_px"):
+        value = table["corners_px"]
+        ok = (
+            isinstance(value, list)
+            and len(value) == 4
+            and all(
+                isinstance(c, list)
+                and len(c) == 2
+                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in c)
+                for c in value
+            )
+        )
+        if not ok:
+            problems.add(f"{where}.corners_px", f"expected 4 [x, y] pixel pairs, got {_describe(value)}")
+            return None
+        corners = tuple((float(x), float(y)) for x, y in value)
+    if center is None or rotation is None or size is None or reference is None:
+        return None
+    return ChartPlacement(center_m=center, rotation_deg=rotation, size_m=size, reference=reference, corners_px=corners)
+
+
+def _read_material(name: str, table, where: str, root: Path, problems: _Problems) -> MaterialSpec | None:
+    fields = _Fields(table, where, ("preset", "geometry", "parameters"), problems)
+    preset = fields.text("preset", choices=MATERIAL_PRESETS)
+    geometry = fields.text("geometry")
+    if not fields.has("preset") and not fields.has("geometry"):
+        problems.add(where, f"give a preset (one of {', '.join(MATERIAL_PRESETS)}) or a geometry file")
+    if geometry is not None and not (root / geometry).is_file():
+        problems.add(f"{where}.geometry", f"file {geometry!r} not found in {root}")
+    parameters = {}
+    raw = fields.subtable("parameters")
+    if raw is not None:
+        pfields = _Fields(raw, f"{where}.parameters", tuple(FIBER_PARAMETER_DOMAIN), problems)
+        for key, (low, high, is_rgb) in FIBER_PARAMETER_DOMAIN.items():
+            if not pfields.has(key):
+                continue
+            if is_rgb:
+                value = pfields.vector(key, 3)
+                if value is not None and not all(low <= v <= high for v in value):
+                    problems.add(
+                        f"{where}.parameters.{key}", f"expected 3 values in [{low}, {high}], got {list(value)}"
+                    )
+                    value = None
+            else:
+                value = pfields.number(key, low=low, high=high)
+            if value is not None:
+                parameters[key] = value
+    return MaterialSpec(name=name, preset=preset, geometry_file=geometry, parameters=parameters)
+
+
+def _read_exposure(table, where: str, problems: _Problems, *, required: bool) -> dict:
+    fields = _Fields(table, where, _EXPOSURE_KEYS, problems)
+    return {
+        "iso": fields.number("iso", required=required, low=0.0, open_low=True),
+        "exposure_s": fields.number("exposure_s", required=required, low=0.0, open_low=True),
+        "f_number": fields.number("f_number", required=required, low=0.0, open_low=True),
+    }
+
+
+def load_session(session_dir: str | Path) -> CaptureSession:
+    """Parse and validate SESSION_DIR/session.toml; raises ManifestError listing every problem."""
+    root = Path(session_dir).resolve()
+    manifest_path = root / MANIFEST_NAME
+    if not root.is_dir():
+        raise ManifestError(manifest_path, [f"session folder {root} does not exist"])
+    try:
+        raw_bytes = manifest_path.read_bytes()
+    except FileNotFoundError:
+        raise ManifestError(manifest_path, ["not found: a session folder needs a session.toml"]) from None
+    except OSError as error:
+        raise ManifestError(manifest_path, [f"cannot read: {error.strerror}"]) from None
+    try:
+        text = raw_bytes.decode("utf-8")
+        data = tomllib.loads(text)
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+        raise ManifestError(manifest_path, [f"not valid TOML: {error}"]) from None
+
+    problems = _Problems()
+    top = _Fields(
+        data,
+        "",
+        ("name", "reference_exposure", "apparatus", "camera", "light", "chart", "materials", "shots"),
+        problems,
+    )
+    name = top.text("name", required=True)
+    reference = _read_exposure(data.get("reference_exposure", {}), "reference_exposure", problems, required=True)
+    apparatus = _Fields(data.get("apparatus", {}), "apparatus", ("sample_size_m",), problems)
+    sample_size = apparatus.vector("sample_size_m", 2, required=True, positive=True)
+    camera_defaults = top.subtable("camera")
+    light_defaults = top.subtable("light")
+    chart_defaults = top.subtable("chart")
+
+    materials: dict[str, MaterialSpec] = {}
+    for material_name, table in (top.subtable("materials") or {}).items():
+        spec = _read_material(material_name, table, f"materials.{material_name}", root, problems)
+        if spec is not None:
+            materials[material_name] = spec
+
+    shots: list[Shot] = []
+    raw_shots = data.get("shots")
+    if not isinstance(raw_shots, list) or not raw_shots:
+        problems.add("shots", "expected at least one [[shots]] entry")
+        raw_shots = []
+    seen_files: dict[str, int] = {}
+    for index, table in enumerate(raw_shots):
+        where = f"shots[{index}]"
+        fields = _Fields(
+            table,
+            where,
+            ("file", "role", "material", "split", "camera", "light", "chart", "sample", "exposure"),
+            problems,
+        )
+        file = fields.text("file", required=True)
+        role = fields.text("role", required=True, choices=ROLES)
+        material = fields.text("material")
+        split = fields.text("split", choices=SPLITS)
+        if file is not None:
+            if file in seen_files:
+                problems.add(f"{where}.file", f"{file!r} is already shots[{seen_files[file]}]")
+            seen_files[file] = index
+            if Path(file).is_absolute() or ".." in Path(file).parts:
+                problems.add(f"{where}.file", f"expected a path inside the session folder, got {file!r}")
+        if role == "sample":
+            if material is None and not fields.has("material"):
+                problems.add(f"{where}.material", "missing (required for a sample shot)")
+            elif material is not None and material not in materials:
+                known = ", ".join(sorted(materials)) or "none defined"
+                problems.add(f"{where}.material", f"{material!r} is not in [materials] ({known})")
+            if split is None and not fields.has("split"):
+                problems.add(f"{where}.split", "missing (required for a sample shot: fit or holdout)")
+        else:
+            for key in ("material", "split", "sample"):
+                if fields.has(key):
+                    problems.add(f"{where}.{key}", f"only sample shots have a {key}")
+        if role != "chart" and fields.has("chart"):
+            problems.add(f"{where}.chart", "only chart shots have a chart placement")
+        if role == "dark":
+            for key in ("camera", "light"):
+                if fields.has(key):
+                    problems.add(f"{where}.{key}", "dark frames have no configuration")
+
+        exposure = _read_exposure(fields.subtable("exposure") or {}, f"{where}.exposure", problems, required=False)
+        configuration = None
+        if role in ("chart", "sample"):
+            camera_table = _merge(camera_defaults, fields.subtable("camera"), _INTRINSIC_KEYS)
+            light_table = _merge(light_defaults, fields.subtable("light"))
+            # A fault in an inherited default is reported where it was written, once.
+            camera = _read_camera(camera_table, f"{where}.camera" if fields.has("camera") else "camera", problems)
+            light = _read_light(light_table, f"{where}.light" if fields.has("light") else "light", root, problems)
+            sample = chart = None
+            if role == "sample":
+                sample_fields = _Fields(fields.subtable("sample") or {}, f"{where}.sample", ("rotation_deg",), problems)
+                rotation = (
+                    sample_fields.number("rotation_deg", low=-360.0, high=360.0)
+                    if sample_fields.has("rotation_deg")
+                    else 0.0
+                )
+                if sample_size is not None and rotation is not None:
+                    sample = SamplePlacement(size_m=sample_size, rotation_deg=rotation)
+            else:
+                chart = _read_chart(_merge(chart_defaults, fields.subtable("chart")), f"{where}.chart", problems)
+            if camera and light and (sample or chart):
+                configuration = Configuration(camera=camera, light=light, sample=sample, chart=chart)
+        shots.append(
+            Shot(
+                index=index,
+                file=file or "",
+                role=role or "",
+                material=material if role == "sample" else None,
+                split=split if role == "sample" else None,
+                configuration=configuration,
+                exposure=ExposureOverride(**exposure),
+            )
+        )
+
+    # A camera or light problem in the session defaults repeats for every shot: say it once.
+    unique = list(dict.fromkeys(problems.items))
+    if unique:
+        raise ManifestError(manifest_path, unique)
+    return CaptureSession(
+        name=name,
+        root=root,
+        manifest_path=manifest_path,
+        text=text,
+        sha256=hashlib.sha256(raw_bytes).hexdigest(),
+        reference_exposure=Exposure(**reference),
+        sample_size_m=sample_size,
+        materials=materials,
+        shots=tuple(shots),
+    )

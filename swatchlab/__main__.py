@@ -1,0 +1,3 @@
+from swatchlab.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,181 @@
+"""The built-in demo capture session: a chart shot, a dark frame and sample shots of two materials, as DNGs.
+
+The photographs come from the simple simulated camera of the test fixtures
+(`ingest.synthetic_capture`): a flat ColorChecker (sRGB values of the classic
+chart, linearised) and a shaded plain-weave texture per material, at varied
+ISO / shutter / aperture so that exposure normalisation matters. Later stages
+replace the texture with renders of a more detailed truth model.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ingest.dng_writer import DngExposure, write_dng
+from ingest.synthetic_capture import exposure_factor, mosaic_from_linear
+
+# The classic ColorChecker's 24 patches in 8-bit sRGB, row by row (dark skin ... black).
+COLORCHECKER_SRGB8 = (
+    (115, 82, 68), (194, 150, 130), (98, 122, 157), (87, 108, 67), (133, 128, 177), (103, 189, 170),
+    (214, 126, 44), (80, 91, 166), (193, 90, 99), (94, 60, 108), (157, 188, 64), (224, 163, 46),
+    (56, 61, 150), (70, 148, 73), (175, 54, 60), (231, 199, 31), (187, 86, 149), (8, 133, 161),
+    (243, 243, 242), (200, 200, 200), (160, 160, 160), (122, 122, 121), (85, 85, 85), (52, 52, 52),
+)  # fmt: skip
+
+REFERENCE = DngExposure(iso=100, exposure_s=1 / 60, f_number=8.0)
+BLACK_LEVELS = (512, 514, 510, 512)
+WHITE_LEVEL = 16383
+RAW_SIZE = (480, 640)  # height, width of the mosaic
+MATERIALS = {"silk": (0.75, 0.62, 0.30), "cotton": (0.25, 0.35, 0.60)}
+# (file, material, split, light azimuth deg, exposure)
+SAMPLE_SHOTS = (
+    ("silk_01.dng", "silk", "fit", 0.0, DngExposure(100, 1 / 60, 8.0)),
+    ("silk_02.dng", "silk", "fit", 60.0, DngExposure(200, 1 / 125, 8.0)),
+    ("silk_03.dng", "silk", "holdout", 120.0, DngExposure(400, 1 / 125, 11.0)),
+    ("cotton_01.dng", "cotton", "fit", 0.0, DngExposure(100, 1 / 30, 11.0)),
+    ("cotton_02.dng", "cotton", "fit", 90.0, DngExposure(200, 1 / 60, 11.0)),
+    ("cotton_03.dng", "cotton", "holdout", 180.0, DngExposure(50, 1 / 60, 5.6)),
+)
+
+
+def srgb_to_linear(srgb8: np.ndarray) -> np.ndarray:
+    """The sRGB transfer function inverted (IEC 61966-2-1)."""
+    value = np.asarray(srgb8, dtype=np.float64) / 255.0
+    return np.where(value <= 0.04045, value / 12.92, ((value + 0.055) / 1.055) ** 2.4)
+
+
+def chart_scene(height: int, width: int) -> np.ndarray:
+    """A ColorChecker filling most of the frame on a dark holder, linear RGB."""
+    scene = np.full((height, width, 3), 0.02)
+    colours = srgb_to_linear(np.array(COLORCHECKER_SRGB8)).reshape(4, 6, 3)
+    chart_w, chart_h = int(width * 0.8), int(width * 0.8 * 4 / 6)
+    x0, y0 = (width - chart_w) // 2, (height - chart_h) // 2
+    scene[y0 : y0 + chart_h, x0 : x0 + chart_w] = 0.03  # the chart's black frame
+    pitch = chart_w / 6
+    gap = pitch * 0.12
+    for row in range(4):
+        for col in range(6):
+            ya, xa = int(y0 + row * pitch + gap), int(x0 + col * pitch + gap)
+            yb, xb = int(y0 + (row + 1) * pitch - gap), int(x0 + (col + 1) * pitch - gap)
+            scene[ya:yb, xa:xb] = colours[row, col]
+    return scene
+
+
+def weave_scene(height: int, width: int, albedo: tuple[float, float, float], light_azimuth_deg: float) -> np.ndarray:
+    """A shaded plain weave: yarns along x and y alternating over/under, lit from an azimuth."""
+    y, x = np.mgrid[0:height, 0:width] / 24.0
+    warp_on_top = (np.floor(x) + np.floor(y)) % 2 == 0
+    across = np.where(warp_on_top, x % 1.0, y % 1.0)
+    profile = np.sin(np.pi * across)
+    azimuth = math.radians(light_azimuth_deg)
+    facing = np.where(warp_on_top, math.cos(azimuth), math.sin(azimuth))
+    shade = 0.35 + 0.55 * profile * (0.6 + 0.4 * np.abs(facing))
+    highlight = 0.25 * profile**8 * np.abs(facing)
+    return shade[..., None] * np.asarray(albedo) + highlight[..., None]
+
+
+def _capture(scene: np.ndarray, exposure: DngExposure, rng: np.random.Generator) -> np.ndarray:
+    gain = 0.8 * (WHITE_LEVEL - max(BLACK_LEVELS))
+    gain *= exposure_factor(exposure.iso, exposure.exposure_s, exposure.f_number)
+    gain /= exposure_factor(REFERENCE.iso, REFERENCE.exposure_s, REFERENCE.f_number)
+    return mosaic_from_linear(
+        scene,
+        black_levels=BLACK_LEVELS,
+        white_level=WHITE_LEVEL,
+        gain=gain,
+        read_noise_dn=2.0,
+        shot_noise=True,
+        rng=rng,
+    )
+
+
+def _manifest() -> str:
+    lines = [
+        'name = "demo"',
+        "",
+        "[reference_exposure]",
+        f"iso = {REFERENCE.iso}",
+        f"exposure_s = {REFERENCE.exposure_s!r}",
+        f"f_number = {REFERENCE.f_number}",
+        "",
+        "[apparatus]",
+        "sample_size_m = [0.05, 0.05]",
+        "",
+        "[camera]",
+        "position = [0.0, -0.25, 0.35]",
+        "target = [0.0, 0.0, 0.0]",
+        "up = [0.0, 0.0, 1.0]",
+        "fov_deg = 12.0",
+        "",
+        "[light]",
+        "position = [0.3, 0.0, 0.4]",
+        'spectrum = "D65"',
+        "intensity_w_sr = 1.0",
+        "",
+    ]
+    for name in MATERIALS:
+        lines += [f"[materials.{name}]", f'preset = "{name}"', ""]
+    lines += [
+        "[[shots]]",
+        'file = "chart.dng"',
+        'role = "chart"',
+        "[shots.camera]",
+        "fov_deg = 45.0",
+        "",
+        "[[shots]]",
+        'file = "dark_100_60.dng"',
+        'role = "dark"',
+        "",
+    ]
+    for file, material, split, azimuth, _ in SAMPLE_SHOTS:
+        x, y = 0.45 * math.cos(math.radians(azimuth)), 0.45 * math.sin(math.radians(azimuth))
+        lines += [
+            "[[shots]]",
+            f'file = "{file}"',
+            'role = "sample"',
+            f'material = "{material}"',
+            f'split = "{split}"',
+            "[shots.light]",
+            f"position = [{x:.4f}, {y:.4f}, 0.4]",
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def write_demo_session(folder: str | Path) -> Path:
+    """Write the demo session (deterministic: the same bytes every time) into `folder`."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(20261212)
+    height, width = RAW_SIZE
+    write_dng(
+        folder / "chart.dng",
+        _capture(chart_scene(height, width), REFERENCE, rng),
+        black_levels=BLACK_LEVELS,
+        white_level=WHITE_LEVEL,
+        exposure=REFERENCE,
+    )
+    write_dng(
+        folder / "dark_100_60.dng",
+        _capture(np.zeros((height, width, 3)), REFERENCE, rng),
+        black_levels=BLACK_LEVELS,
+        white_level=WHITE_LEVEL,
+        exposure=REFERENCE,
+    )
+    for file, material, _, azimuth, exposure in SAMPLE_SHOTS:
+        scene = weave_scene(height, width, MATERIALS[material], azimuth)
+        write_dng(
+            folder / file,
+            _capture(scene, exposure, rng),
+            black_levels=BLACK_LEVELS,
+            white_level=WHITE_LEVEL,
+            exposure=exposure,
+        )
+    manifest = folder / "session.toml"
+    tmp = manifest.with_suffix(".toml.tmp")
+    tmp.write_text(_manifest())
+    tmp.replace(manifest)
+    return folder

@@ -1,0 +1,144 @@
+"""Fixtures: real DNG capture sessions written to a temp folder, and a TOML writer for their manifests."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ingest.dng_writer import DngExposure, write_dng
+from ingest.synthetic_capture import exposure_factor, mosaic_from_linear
+
+REFERENCE = DngExposure(iso=100, exposure_s=0.01, f_number=8.0)
+BLACK = (500, 510, 520, 530)
+WHITE = 16000
+
+
+def toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {toml_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(value)
+
+
+def to_toml(data: dict) -> str:
+    """A small TOML writer: scalars and inline tables, tables, and [[shots]]-style arrays of tables."""
+    lines = []
+
+    def table(prefix: str, body: dict) -> None:
+        simple = {k: v for k, v in body.items() if not (isinstance(v, dict) or _is_table_array(v))}
+        for key, value in simple.items():
+            lines.append(f"{key} = {toml_value(value)}")
+        for key, value in body.items():
+            name = f"{prefix}.{key}" if prefix else key
+            if isinstance(value, dict):
+                lines.append(f"\n[{name}]")
+                table(name, value)
+            elif _is_table_array(value):
+                for item in value:
+                    lines.append(f"\n[[{name}]]")
+                    table(name, item)
+
+    table("", data)
+    return "\n".join(lines) + "\n"
+
+
+def _is_table_array(value) -> bool:
+    return isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)
+
+
+def base_manifest(**overrides) -> dict:
+    manifest = {
+        "name": "test-session",
+        "reference_exposure": {
+            "iso": REFERENCE.iso,
+            "exposure_s": REFERENCE.exposure_s,
+            "f_number": REFERENCE.f_number,
+        },
+        "apparatus": {"sample_size_m": [0.05, 0.05]},
+        "camera": {"position": [0.0, -0.3, 0.3], "target": [0.0, 0.0, 0.0], "up": [0.0, 0.0, 1.0], "fov_deg": 20.0},
+        "light": {"position": [0.2, 0.0, 0.4], "spectrum": "D65"},
+        "materials": {"silk": {"preset": "silk"}},
+        "shots": [],
+    }
+    manifest.update(overrides)
+    return manifest
+
+
+def sample_shot(file: str, **extra) -> dict:
+    return {"file": file, "role": "sample", "material": "silk", "split": "fit", **extra}
+
+
+def gradient_scene(height: int = 64, width: int = 96, peak: float = 0.6) -> np.ndarray:
+    """A smooth colour gradient, every channel well inside the sensor's range."""
+    y, x = np.mgrid[0:height, 0:width]
+    return np.stack([0.1 + peak * x / width, 0.2 + 0.5 * peak * y / height, np.full((height, width), 0.3)], axis=-1)
+
+
+def capture(scene: np.ndarray, exposure: DngExposure = REFERENCE, **kwargs) -> np.ndarray:
+    """Mosaic a scene as the test camera would see it at `exposure` (reference: scene 1.0 = 80% of range)."""
+    gain = 0.8 * (WHITE - max(BLACK)) * exposure_factor(exposure.iso, exposure.exposure_s, exposure.f_number)
+    gain /= exposure_factor(REFERENCE.iso, REFERENCE.exposure_s, REFERENCE.f_number)
+    kwargs.setdefault("black_levels", BLACK)
+    kwargs.setdefault("white_level", WHITE)
+    return mosaic_from_linear(scene, gain=gain, **kwargs)
+
+
+@dataclass
+class SessionFolder:
+    """A capture session being written by a test."""
+
+    root: Path
+    manifest: dict
+
+    def add_dng(
+        self,
+        file: str,
+        scene: np.ndarray | None = None,
+        exposure: DngExposure = REFERENCE,
+        *,
+        cfa_pattern: str = "RGGB",
+        mosaic: np.ndarray | None = None,
+        shot: dict | None = None,
+    ) -> Path:
+        if mosaic is None:
+            mosaic = capture(gradient_scene() if scene is None else scene, exposure, cfa_pattern=cfa_pattern)
+        path = write_dng(
+            self.root / file, mosaic, cfa_pattern=cfa_pattern, black_levels=BLACK, white_level=WHITE, exposure=exposure
+        )
+        self.manifest["shots"].append(shot if shot is not None else sample_shot(file))
+        return path
+
+    def write(self) -> Path:
+        (self.root / "session.toml").write_text(to_toml(self.manifest))
+        return self.root
+
+
+@pytest.fixture
+def session_folder(tmp_path) -> SessionFolder:
+    root = tmp_path / "session"
+    root.mkdir()
+    return SessionFolder(root=root, manifest=base_manifest())
+
+
+@pytest.fixture
+def workspace_dir(tmp_path) -> Path:
+    return tmp_path / "workspace"
+
+
+def run_cli(*args: str, env: dict | None = None, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """Run `python -m swatchlab ARGS` as a real subprocess, as a user would."""
+    return subprocess.run(
+        [sys.executable, "-m", "swatchlab", *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=300
+    )
