@@ -8,10 +8,12 @@ keeps its address whatever EXR compression stored it.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -33,16 +35,6 @@ def content_sha256(channels: dict[str, np.ndarray]) -> str:
     return digest.hexdigest()
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 class ObjectStore:
     """Images by content hash under `root`; nothing is ever overwritten."""
 
@@ -61,21 +53,29 @@ class ObjectStore:
         return self.path(sha256).is_file()
 
     def put(self, channels: dict[str, np.ndarray], *, compression: str = "none") -> tuple[str, int]:
-        """Store an image; returns (sha256, bytes on disk). A no-op when the content is already there."""
-        sha256 = content_sha256(channels)
-        final = self.path(sha256)
-        if final.is_file():
-            return sha256, final.stat().st_size
+        """Store an image; returns (sha256, bytes on disk). Nothing is rewritten when the content is there.
+
+        The content hash runs in a thread beside the EXR write and fsync (both
+        release the GIL), so storing costs about one pass over the data, not two.
+        """
         tmp = self.tmp_dir / f"{os.getpid()}-{uuid.uuid4().hex}.exr"
+        # The lock marks the temp file as in flight; the kernel drops it when the writer dies.
+        lock = os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         try:
-            write_exr(tmp, channels, compression=compression)
-            with open(tmp, "rb+") as handle:
-                os.fsync(handle.fileno())
-            final.parent.mkdir(exist_ok=True)
-            os.replace(tmp, final)
+            with ThreadPoolExecutor(max_workers=1) as hasher:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                digest = hasher.submit(content_sha256, channels)
+                write_exr(tmp, channels, compression=compression)
+                os.fsync(lock)
+                sha256 = digest.result()
+            final = self.path(sha256)
+            if not final.is_file():
+                final.parent.mkdir(exist_ok=True)
+                os.replace(tmp, final)
+                _fsync_dir(final.parent)
         finally:
             tmp.unlink(missing_ok=True)
-        _fsync_dir(final.parent)
+            os.close(lock)
         return sha256, final.stat().st_size
 
     def get(self, sha256: str) -> dict[str, np.ndarray]:
@@ -90,14 +90,26 @@ class ObjectStore:
         return {p.parent.name + p.stem for p in self.root.glob("??/*.exr")}
 
     def sweep_temporaries(self) -> list[Path]:
-        """Remove temp files left by writers that died (their pid is gone); returns what was removed."""
+        """Remove temp files whose writer died (no one holds their lock); returns what was removed.
+
+        A lock, not a pid check: a killed writer can linger as a zombie whose pid
+        still answers, but its locks are gone the moment it dies.
+        """
         removed = []
-        for tmp in self.tmp_dir.glob("*.exr"):
-            pid_text = tmp.name.split("-", 1)[0]
-            if pid_text.isdigit() and _pid_alive(int(pid_text)) and int(pid_text) != os.getpid():
-                continue
-            tmp.unlink(missing_ok=True)
-            removed.append(tmp)
+        for tmp in self.tmp_dir.iterdir():
+            try:
+                fd = os.open(tmp, os.O_RDONLY)
+            except FileNotFoundError:
+                continue  # renamed into place meanwhile
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                continue  # a live writer
+            else:
+                tmp.unlink(missing_ok=True)
+                removed.append(tmp)
+            finally:
+                os.close(fd)
         return removed
 
 

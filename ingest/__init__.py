@@ -1,8 +1,8 @@
 """Ingest: the session manifest, linear raw decoding, exposure/ISO normalisation, into the workspace."""
 
 from ingest.exposure import exposure_scale, resolve_exposure
-from ingest.ingest_session import IngestReport, ShotOutcome, ingest_session
 from ingest.manifest import CaptureSession, Exposure, ManifestError, Shot, load_session
+from ingest.pipeline import IngestReport, ShotOutcome, ingest_session
 from ingest.raw_decode import DEMOSAIC_MODES, LinearImage, RawDecodeError, RawFile
 
 __all__ = [

@@ -47,7 +47,8 @@ class LinearImage:
         return float(self.clipped.mean()) if self.clipped.size else 0.0
 
 
-_LINEAR_RECIPE = dict(
+# LibRaw options of the linear recipe (DESIGN.md: Ingest); benchmarks use the same.
+LINEAR_POSTPROCESS = dict(
     gamma=(1, 1),
     no_auto_bright=True,
     output_bps=16,
@@ -123,8 +124,17 @@ class RawFile:
         return self.black_levels[self.colors]
 
     def _clipped_mosaic(self) -> np.ndarray:
-        black = self._black_map()
-        return self.mosaic >= black + np.float32(CLIP_FRACTION) * (np.float32(self.white_level) - black)
+        """Raw sites at or above 98% of (white - black_c) above black_c, compared in integers."""
+        thresholds = np.ceil(self.black_levels + CLIP_FRACTION * (self.white_level - self.black_levels))
+        mosaic = self.mosaic
+        if self._raw.raw_pattern.shape != (2, 2):
+            return mosaic >= thresholds[self.colors]
+        pattern = self.colors[:2, :2]  # the visible area's own phase of the CFA
+        clipped = np.empty(mosaic.shape, dtype=bool)
+        for dy in range(2):
+            for dx in range(2):
+                np.greater_equal(mosaic[dy::2, dx::2], thresholds[pattern[dy, dx]], out=clipped[dy::2, dx::2])
+        return clipped
 
     def subtract_dark(self, dark: RawFile) -> None:
         """Subtract a dark frame's signal (dark - black) from this file's mosaic, in place, clipped at black."""
@@ -145,7 +155,7 @@ class RawFile:
         level_range = self.white_level - float(self.black_levels.min())
         if demosaic == "full":
             try:
-                out = self._raw.postprocess(**_LINEAR_RECIPE)
+                out = self._raw.postprocess(**LINEAR_POSTPROCESS)
             except rawpy.LibRawError as error:
                 raise RawDecodeError(_describe_libraw_error(error)) from None
             rgb = np.empty(out.shape, dtype=np.float32)
@@ -155,12 +165,12 @@ class RawFile:
         return self._decode_half(clipped, np.float32(scale / level_range))
 
     def _decode_half(self, clipped: np.ndarray, factor: np.float32) -> LinearImage:
-        pattern = self._raw.raw_pattern
-        if pattern.shape != (2, 2):
+        if self._raw.raw_pattern.shape != (2, 2):
             raise RawDecodeError(
-                f"half demosaic needs a 2x2 Bayer CFA, this sensor's is {pattern.shape}; use --demosaic full"
+                f"half demosaic needs a 2x2 Bayer CFA, this sensor's is {self._raw.raw_pattern.shape}; use --demosaic full"
             )
         height, width = (self.mosaic.shape[0] // 2) * 2, (self.mosaic.shape[1] // 2) * 2
+        pattern = self.colors[:2, :2]  # the visible area's own phase of the CFA
         blocks = self.mosaic[:height, :width].reshape(height // 2, 2, width // 2, 2)
         rgb = np.empty((height // 2, width // 2, 3), dtype=np.float32)
         greens = []

@@ -95,10 +95,12 @@ def cmd_demo(args) -> int:
         session_dir = write_demo_session(workspace.root / "demo")
         print(f"demo session written to {session_dir}", file=sys.stderr)
         status = _run_ingest(session_dir, workspace, args)
-        print(f"\nworkspace:  {workspace.root.resolve()}")
-        print(f"catalogue:  {(workspace.root / 'catalog.sqlite').resolve()}")
-        print(f"images:     {workspace.objects.root.resolve()}")
-        print(f"session:    {session_dir.resolve()}")
+        # With --json, stdout carries the report alone.
+        where = sys.stderr if args.json else sys.stdout
+        print(f"\nworkspace:  {workspace.root.resolve()}", file=where)
+        print(f"catalogue:  {(workspace.root / 'catalog.sqlite').resolve()}", file=where)
+        print(f"images:     {workspace.objects.root.resolve()}", file=where)
+        print(f"session:    {session_dir.resolve()}", file=where)
         return status
 
 

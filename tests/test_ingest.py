@@ -224,3 +224,25 @@ def test_reference_exposure_is_recorded_in_the_recipe(session_folder, workspace_
         "f_number": REFERENCE.f_number,
     }
     assert row["scale"] == pytest.approx(0.25, rel=1e-6)
+
+
+def test_a_store_that_cannot_write_fails_the_shot_not_the_run(session_folder, workspace_dir, monkeypatch):
+    from catalog import object_store
+
+    session_folder.add_dng("a.dng")
+    session_folder.add_dng("b.dng", gradient_scene(peak=0.3))
+    real_write = object_store.write_exr
+    calls = []
+
+    def write_then_fail_once(path, channels, compression):
+        calls.append(path)
+        if len(calls) == 1:
+            raise OSError(28, "No space left on device")
+        real_write(path, channels, compression=compression)
+
+    monkeypatch.setattr(object_store, "write_exr", write_then_fail_once)
+    with Workspace(workspace_dir) as workspace:
+        report = ingest_session(load_session(session_folder.write()), workspace)
+        assert [o.status for o in report.shots] == ["failed", "ingested"]
+        assert "No space left on device" in report.shots[0].error
+        assert workspace.verify(rehash=True).ok

@@ -1,22 +1,25 @@
 """Ingest a capture session into a workspace: decode every shot, store its image, catalogue it.
 
-Shots are decoded in worker processes (`jobs`), which also write their image
-objects into the store (content-addressed, so a duplicate write is harmless);
-only this coordinating process writes the catalogue, one transaction per image,
-after the image's objects are on disk. Dark frames go first so that the shots
-they match (same ISO and shutter time) can subtract them.
+With `jobs` > 1, shots are decoded in worker processes, which also write their
+image objects into the store (content-addressed, so a duplicate write is
+harmless); in process, one shot decodes while the previous one is written and
+fsynced. Only this coordinating process writes the catalogue, one transaction
+per image, after the image's objects are on disk. Dark frames go first so that
+the shots they match (same ISO and shutter time) can subtract them.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import multiprocessing
+import os
 import time
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +28,7 @@ from catalog import ObjectStore, Workspace
 from catalog.workspace import ImageRecord
 from ingest.exposure import exposure_scale, resolve_exposure
 from ingest.manifest import CaptureSession, Exposure, ExposureOverride, Shot
-from ingest.raw_decode import CLIP_FRACTION, RawDecodeError, RawFile
+from ingest.raw_decode import CLIP_FRACTION, LinearImage, RawDecodeError, RawFile
 
 RECIPE_VERSION = 1
 _DARK_MATCH_TOLERANCE = 0.01
@@ -124,16 +127,16 @@ def recipe_key(recipe: dict) -> str:
     return json.dumps(recipe, sort_keys=True)
 
 
-def ingest_shot(task: ShotTask) -> ShotResult:
-    """Decode one shot and store its image and mask; runs in a worker process."""
+def decode_shot(task: ShotTask) -> tuple[ShotResult, LinearImage | None]:
+    """Read, identify and decode one shot; the image is None when it failed or is already catalogued."""
     started = time.perf_counter()
     try:
         with open(task.path, "rb") as handle:
             data = handle.read()
     except FileNotFoundError:
-        return ShotResult(task.index, error=f"not found in {Path(task.path).parent}")
+        return ShotResult(task.index, error=f"not found in {Path(task.path).parent}"), None
     except OSError as error:
-        return ShotResult(task.index, error=f"cannot read: {error.strerror or error}")
+        return ShotResult(task.index, error=f"cannot read: {error.strerror or error}"), None
     raw_sha256 = hashlib.sha256(data).hexdigest()
     try:
         with RawFile(data, task.file) as raw:
@@ -148,25 +151,43 @@ def ingest_shot(task: ShotTask) -> ShotResult:
                 "dark_raw_sha256": dark.raw_sha256 if dark else None,
             }
             scale = exposure_scale(exposure, task.reference)
-            common = dict(
-                raw_sha256=raw_sha256, raw_bytes=len(data), recipe=recipe, exposure=exposure, scale=scale, dark=dark
+            result = ShotResult(
+                task.index,
+                raw_sha256=raw_sha256,
+                raw_bytes=len(data),
+                recipe=recipe,
+                exposure=exposure,
+                scale=scale,
+                dark=dark,
+                already_known=(raw_sha256, recipe_key(recipe)) in task.known,
             )
-            if (raw_sha256, recipe_key(recipe)) in task.known:
-                return ShotResult(task.index, already_known=True, **common)
+            if result.already_known:
+                return result, None
             if dark is not None:
                 with RawFile.open(dark.path) as dark_raw:
                     raw.subtract_dark(dark_raw)
             image = raw.decode(task.demosaic, scale=scale)
     except (RawDecodeError, ValueError) as error:
-        return ShotResult(task.index, raw_sha256=raw_sha256, raw_bytes=len(data), error=str(error))
+        return ShotResult(task.index, raw_sha256=raw_sha256, raw_bytes=len(data), error=str(error)), None
+    return replace(result, seconds=time.perf_counter() - started), image
+
+
+def store_shot(task: ShotTask, result: ShotResult, image: LinearImage | None) -> ShotResult:
+    """Write a decoded shot's image (and mask, when any pixel clipped) into the store."""
+    if image is None:
+        return result
+    started = time.perf_counter()
     store = ObjectStore(task.store_root)
-    object_sha256, object_bytes = store.put({"RGB": image.rgb}, compression=task.compression)
-    mask_sha256, mask_bytes = None, 0
-    if image.clipped.any():
-        # Mostly zeros: ZIP makes it small and costs little.
-        mask_sha256, mask_bytes = store.put({"Y": image.clipped.astype(np.float16)}, compression="zip")
-    return ShotResult(
-        task.index,
+    try:
+        object_sha256, object_bytes = store.put({"RGB": image.rgb}, compression=task.compression)
+        mask_sha256, mask_bytes = None, 0
+        if image.clipped.any():
+            # Mostly zeros: ZIP makes it small and costs little.
+            mask_sha256, mask_bytes = store.put({"Y": image.clipped.astype(np.float16)}, compression="zip")
+    except OSError as error:
+        return replace(result, error=f"cannot store its image in {store.root}: {error.strerror or error}")
+    return replace(
+        result,
         object_sha256=object_sha256,
         object_bytes=object_bytes,
         mask_sha256=mask_sha256,
@@ -174,19 +195,46 @@ def ingest_shot(task: ShotTask) -> ShotResult:
         width=image.rgb.shape[1],
         height=image.rgb.shape[0],
         clipped_fraction=image.clipped_fraction,
-        seconds=time.perf_counter() - started,
-        **common,
+        seconds=result.seconds + time.perf_counter() - started,
     )
+
+
+def ingest_shot(task: ShotTask) -> ShotResult:
+    """Decode and store one shot; what a worker process runs."""
+    return store_shot(task, *decode_shot(task))
+
+
+@contextlib.contextmanager
+def _one_openmp_thread_per_worker():
+    """Parallel workers each decode on one core: LibRaw's OpenMP threads in every worker would
+    oversubscribe the machine. A user's own OMP_NUM_THREADS is respected."""
+    if "OMP_NUM_THREADS" in os.environ:
+        yield
+        return
+    os.environ["OMP_NUM_THREADS"] = "1"
+    try:
+        yield
+    finally:
+        os.environ.pop("OMP_NUM_THREADS", None)
 
 
 def _run_tasks(tasks: list[ShotTask], jobs: int) -> Iterable[ShotResult]:
     if jobs <= 1 or len(tasks) <= 1:
-        for task in tasks:
-            yield ingest_shot(task)
+        # In process, two shots in flight: one decodes while the last one's write and fsync finish.
+        with ThreadPoolExecutor(max_workers=1) as writer:
+            pending = None
+            for task in tasks:
+                decoded = decode_shot(task)
+                if pending is not None:
+                    yield pending.result()
+                pending = writer.submit(store_shot, task, *decoded)
+            if pending is not None:
+                yield pending.result()
         return
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context) as pool:
-        futures = {pool.submit(ingest_shot, task): task for task in tasks}
+        with _one_openmp_thread_per_worker():  # workers start during the submits
+            futures = {pool.submit(ingest_shot, task): task for task in tasks}
         for future in as_completed(futures):
             try:
                 yield future.result()
