@@ -6,6 +6,11 @@ cd "$(dirname "$0")/.."
 
 missing=()
 python3 -c 'import venv, ensurepip' 2>/dev/null || missing+=(python3-venv)
+# Dr.Jit's LLVM backend needs libLLVM 16 or newer (Debian 12's default 15 aborts).
+if ! compgen -G "/usr/lib/*/libLLVM*.so.1[6-9]*" >/dev/null && ! compgen -G "/usr/lib/*/libLLVM-1[6-9].so*" >/dev/null \
+   && ! compgen -G "/usr/lib/*/libLLVM*.so.[2-9][0-9]*" >/dev/null; then
+  missing+=(libllvm19)
+fi
 
 if [ ${#missing[@]} -gt 0 ]; then
   if [ "$(id -u)" -ne 0 ]; then
