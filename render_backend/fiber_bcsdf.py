@@ -1,0 +1,205 @@
+"""The Fiber/BCSDF model as a Mitsuba 3 BSDF for curve fibers: an R lobe and a TT lobe, no TRT.
+
+In the local frame the fiber axis is +y and the surface normal +z (Mitsuba's
+curve convention, as its `hair` plugin uses): theta = asin(w.y) is the
+longitudinal angle, phi = atan2(w.z, w.x) the azimuth. Mitsuba's `si.wi` (toward
+the camera) is the seed's incident direction, `wo` (toward the light) its
+outgoing one. With delta_phi = phi_o - phi_i,
+
+    S = C_R g_bar(theta_o; -theta_i, beta_R) N_R(delta_phi)
+      + (1 - C_R) C_TT g_bar(theta_o; -theta_i, beta_TT) N_TT(delta_phi),
+
+and `eval` returns S cos(theta_o), the throughput a path tracer integrates.
+
+- g_bar is the seed's normalised Gaussian (Section 2): the integral of
+  g_bar cos^2 over theta_o is <= 1, and N integrates to 1 over the circle.
+- N_R(dphi) = cos(dphi / 2) / 4: a smooth cylinder's specular reflection
+  averaged over the fiber's width. Averaged rather than per hit offset because
+  fabric fibers (~10 um) are far below a pixel: the far-field distribution is
+  what a pixel sees, it is exactly samplable, and the volume models (which have
+  no offset at all) use the very same function. Uniform would lose the forward
+  /backward asymmetry that distinguishes R from TT.
+- N_TT is a Gaussian of width gamma_TT about the forward direction (dphi = pi),
+  truncated to the circle and normalised there.
+- TT carries (1 - C_R): C_TT is the share of the light that R did not reflect
+  which is transmitted. The albedo is then <= C_R + (1 - C_R) C_TT <= 1 over the
+  whole domain; two independent C's would allow up to 2.
+"""
+
+from __future__ import annotations
+
+import math
+
+from configuration import FIBER_PARAMETER_DOMAIN
+from render_backend.normalized_gaussian import gaussian_drjit, normalized_gaussian_drjit
+
+PLUGIN_NAME = "fiber_bcsdf"
+_HALF_PI = math.pi / 2
+_SQRT2 = math.sqrt(2.0)
+
+_registered: set[str] = set()
+
+
+def _luminance(c):
+    return 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
+
+
+def register(mi) -> str:
+    """Register the plugin with Mitsuba for the variant now set (once per variant); returns its name."""
+    variant = mi.variant()
+    if variant in _registered:
+        return PLUGIN_NAME
+    import drjit as dr
+
+    class FiberBCSDF(mi.BSDF):
+        """R + TT fiber scattering (see the module docstring); parameters as the manifest names them."""
+
+        def __init__(self, props):
+            super().__init__(props)
+            defaults = {"c_r": 0.1, "beta_r_deg": 5.0, "c_tt": 0.5, "beta_tt_deg": 20.0, "gamma_tt_deg": 20.0}
+            values = {}
+            for name, (low, high, is_rgb) in FIBER_PARAMETER_DOMAIN.items():
+                value = props.get(name, defaults[name])
+                channels = [float(value)] if isinstance(value, float | int) else [float(v) for v in value]
+                if not all(low <= v <= high for v in channels):
+                    raise ValueError(f"{PLUGIN_NAME}: {name} = {channels} is outside its domain [{low}, {high}]")
+                values[name] = (
+                    mi.Color3f(channels if len(channels) == 3 else channels[0]) if is_rgb else mi.Float(channels[0])
+                )
+            self.c_r, self.c_tt = values["c_r"], values["c_tt"]
+            self.beta_r_deg, self.beta_tt_deg = values["beta_r_deg"], values["beta_tt_deg"]
+            self.gamma_tt_deg = values["gamma_tt_deg"]
+            glossy = (
+                mi.BSDFFlags.GlossyReflection
+                | mi.BSDFFlags.GlossyTransmission
+                | mi.BSDFFlags.FrontSide
+                | mi.BSDFFlags.NonSymmetric
+                | mi.BSDFFlags.Anisotropic
+            )
+            # A ray inside the fiber's tube (the TT path) passes its back side untouched, as `hair` does.
+            passthrough = mi.BSDFFlags.Null | mi.BSDFFlags.BackSide
+            self.m_components = [glossy, passthrough]
+            self.m_flags = glossy | passthrough
+
+        # -- the model ------------------------------------------------------------
+
+        def _angles(self, w):
+            sin_theta = dr.clip(w.y, -1.0, 1.0)
+            return dr.asin(sin_theta), dr.safe_sqrt(1.0 - sin_theta * sin_theta), dr.atan2(w.z, w.x)
+
+        def _widths(self):
+            to_rad = math.pi / 180.0
+            return self.beta_r_deg * to_rad, self.beta_tt_deg * to_rad, self.gamma_tt_deg * to_rad
+
+        def _lobe_weights(self):
+            return self.c_r, (1.0 - self.c_r) * self.c_tt
+
+        @staticmethod
+        def _wrap(angle):
+            """An angle mapped to [-pi, pi]."""
+            return angle - 2.0 * math.pi * dr.round(angle / (2.0 * math.pi))
+
+        def _azimuthal(self, delta_phi, gamma_tt):
+            n_r = 0.25 * dr.maximum(dr.cos(0.5 * self._wrap(delta_phi)), 0.0)  # cos(pi/2) rounds below 0
+            deviation = self._wrap(delta_phi - math.pi)
+            n_tt = gaussian_drjit(deviation, 0.0, gamma_tt) / dr.erf(math.pi / (_SQRT2 * gamma_tt))
+            return n_r, n_tt
+
+        def _lobes(self, wi, wo):
+            """(value, pdf) of both lobes together, in solid angle of wo."""
+            theta_i, _, phi_i = self._angles(wi)
+            theta_o, cos_theta_o, phi_o = self._angles(wo)
+            beta_r, beta_tt, gamma_tt = self._widths()
+            n_r, n_tt = self._azimuthal(phi_o - phi_i, gamma_tt)
+            weight_r, weight_tt = self._lobe_weights()
+            m_r = normalized_gaussian_drjit(theta_o, -theta_i, beta_r)
+            m_tt = normalized_gaussian_drjit(theta_o, -theta_i, beta_tt)
+            value = (weight_r * (m_r * n_r) + weight_tt * (m_tt * n_tt)) * cos_theta_o
+            p_r = self._lobe_probability()
+            density_r = self._theta_density(theta_o, -theta_i, beta_r) * n_r
+            density_tt = self._theta_density(theta_o, -theta_i, beta_tt) * n_tt
+            pdf = (p_r * density_r + (1.0 - p_r) * density_tt) / dr.maximum(cos_theta_o, 1e-7)
+            return value, pdf
+
+        def _lobe_probability(self):
+            weight_r, weight_tt = self._lobe_weights()
+            lum_r, lum_tt = _luminance(weight_r), _luminance(weight_tt)
+            return dr.select(lum_r + lum_tt > 0, lum_r / (lum_r + lum_tt), 0.5)
+
+        @staticmethod
+        def _truncation(mu, sigma):
+            inv = 1.0 / (_SQRT2 * sigma)
+            return dr.erf((-_HALF_PI - mu) * inv), dr.erf((_HALF_PI - mu) * inv)
+
+        def _theta_density(self, theta, mu, sigma):
+            """The Gaussian truncated to [-pi/2, pi/2]: the density theta_o is sampled from."""
+            low, high = self._truncation(mu, sigma)
+            return gaussian_drjit(theta, mu, sigma) / dr.maximum(0.5 * (high - low), 1e-30)
+
+        def _sample_theta(self, u, mu, sigma):
+            low, high = self._truncation(mu, sigma)
+            theta = mu + _SQRT2 * sigma * dr.erfinv(dr.clip(dr.lerp(low, high, u), -1.0 + 1e-7, 1.0 - 1e-7))
+            return dr.clip(theta, -_HALF_PI, _HALF_PI)
+
+        # -- the Mitsuba interface -----------------------------------------------------
+
+        def sample(self, ctx, si, sample1, sample2, active=True):
+            front = active & (si.wi.z >= 0)
+            theta_i, _, phi_i = self._angles(si.wi)
+            beta_r, beta_tt, gamma_tt = self._widths()
+            choose_r = sample1 < self._lobe_probability()
+            beta = dr.select(choose_r, beta_r, beta_tt)
+            theta_o = self._sample_theta(sample2.x, -theta_i, beta)
+            delta_r = 2.0 * dr.asin(dr.clip(2.0 * sample2.y - 1.0, -1.0, 1.0))
+            spread = dr.erf(math.pi / (_SQRT2 * gamma_tt))
+            delta_tt = math.pi + _SQRT2 * gamma_tt * dr.erfinv(
+                dr.clip((2.0 * sample2.y - 1.0) * spread, -1.0 + 1e-7, 1.0 - 1e-7)
+            )
+            phi_o = phi_i + dr.select(choose_r, delta_r, delta_tt)
+            sin_t, cos_t = dr.sincos(theta_o)
+            sin_p, cos_p = dr.sincos(phi_o)
+            wo = mi.Vector3f(cos_t * cos_p, sin_t, cos_t * sin_p)
+            value, pdf = self._lobes(si.wi, wo)
+
+            bs = dr.zeros(mi.BSDFSample3f)
+            bs.wo = dr.select(front, wo, -si.wi)
+            bs.pdf = dr.select(front, pdf, 1.0)
+            bs.eta = 1.0
+            bs.sampled_type = dr.select(front, mi.UInt32(+mi.BSDFFlags.Glossy), mi.UInt32(+mi.BSDFFlags.Null))
+            bs.sampled_component = dr.select(front, mi.UInt32(0), mi.UInt32(1))
+            weight = dr.select(front & (pdf > 0), value / dr.maximum(pdf, 1e-30), dr.select(front, 0.0, 1.0))
+            return bs, mi.Color3f(weight) & active
+
+        def eval(self, ctx, si, wo, active=True):
+            value, _ = self._lobes(si.wi, wo)
+            return mi.Color3f(value) & (active & (si.wi.z >= 0))
+
+        def pdf(self, ctx, si, wo, active=True):
+            _, pdf = self._lobes(si.wi, wo)
+            return dr.select(active & (si.wi.z >= 0), pdf, 0.0)
+
+        def eval_pdf(self, ctx, si, wo, active=True):
+            value, pdf = self._lobes(si.wi, wo)
+            front = active & (si.wi.z >= 0)
+            return mi.Color3f(value) & front, dr.select(front, pdf, 0.0)
+
+        def traverse(self, callback):
+            differentiable = mi.ParamFlags.Differentiable
+            callback.put("c_r", self.c_r, differentiable)
+            callback.put("beta_r_deg", self.beta_r_deg, differentiable)
+            callback.put("c_tt", self.c_tt, differentiable)
+            callback.put("beta_tt_deg", self.beta_tt_deg, differentiable)
+            callback.put("gamma_tt_deg", self.gamma_tt_deg, differentiable)
+
+        def parameters_changed(self, keys):
+            pass
+
+        def to_string(self):
+            return (
+                f"FiberBCSDF[c_r={self.c_r}, beta_r_deg={self.beta_r_deg}, c_tt={self.c_tt}, "
+                f"beta_tt_deg={self.beta_tt_deg}, gamma_tt_deg={self.gamma_tt_deg}]"
+            )
+
+    mi.register_bsdf(PLUGIN_NAME, lambda props: FiberBCSDF(props))
+    _registered.add(variant)
+    return PLUGIN_NAME
