@@ -58,6 +58,29 @@ MIGRATIONS: tuple[str, ...] = (
     );
     CREATE INDEX images_by_shot ON images(shot_id);
     """,
+    # 1 -> 2: renders of a shot's configuration with an appearance model.
+    """
+    CREATE TABLE renders (
+        id              INTEGER PRIMARY KEY,
+        shot_id         INTEGER NOT NULL REFERENCES shots(id),
+        image_id        INTEGER NOT NULL REFERENCES images(id),
+        model           TEXT NOT NULL,
+        parameters      TEXT NOT NULL,
+        quality         TEXT NOT NULL,
+        spp             INTEGER NOT NULL,
+        seed            INTEGER NOT NULL,
+        width           INTEGER NOT NULL,
+        height          INTEGER NOT NULL,
+        seconds         REAL NOT NULL,
+        noise           REAL NOT NULL,
+        fibers_kept     INTEGER NOT NULL,
+        control_points  INTEGER NOT NULL,
+        variant         TEXT NOT NULL,
+        object_sha256   TEXT NOT NULL REFERENCES objects(sha256),
+        created_at      TEXT NOT NULL
+    );
+    CREATE INDEX renders_by_shot ON renders(shot_id, model);
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)

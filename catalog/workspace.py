@@ -53,6 +53,28 @@ class ImageRecord:
     seconds: float
 
 
+@dataclass(frozen=True)
+class RenderRecord:
+    """One render of a shot's configuration, as it crosses into the catalogue."""
+
+    shot_id: int
+    image_id: int
+    model: str
+    parameters: dict
+    quality: str
+    spp: int
+    seed: int
+    width: int
+    height: int
+    seconds: float
+    noise: float
+    fibers_kept: int
+    control_points: int
+    variant: str
+    object_sha256: str
+    object_bytes: int
+
+
 @dataclass
 class VerifyReport:
     """What `Workspace.verify` found; `ok` when nothing is wrong."""
@@ -231,6 +253,58 @@ class Workspace:
             (session_name,),
         ).fetchall()
 
+    def latest_manifest(self, session_name: str) -> sqlite3.Row | None:
+        """The newest manifest ingested for this session (text and root), or None."""
+        return self.db.execute(
+            "SELECT manifests.* FROM manifests JOIN sessions ON manifests.session_id = sessions.id"
+            " WHERE sessions.name = ? ORDER BY manifests.id DESC LIMIT 1",
+            (session_name,),
+        ).fetchone()
+
+    def session_names(self) -> list[str]:
+        return [row[0] for row in self.db.execute("SELECT name FROM sessions ORDER BY name")]
+
+    # -- renders ---------------------------------------------------------------------
+
+    def add_render(self, record: RenderRecord) -> int:
+        """Insert a render; its image object must already be in the store."""
+        if not self.objects.exists(record.object_sha256):
+            raise RuntimeError(f"object {record.object_sha256} is not in the store; refusing to catalogue it")
+        with self._transaction():
+            self.db.execute(
+                "INSERT OR IGNORE INTO objects(sha256, bytes, created_at) VALUES (?, ?, ?)",
+                (record.object_sha256, record.object_bytes, utc_now()),
+            )
+            cursor = self.db.execute(
+                "INSERT INTO renders(shot_id, image_id, model, parameters, quality, spp, seed, width, height, seconds,"
+                " noise, fibers_kept, control_points, variant, object_sha256, created_at)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    record.shot_id,
+                    record.image_id,
+                    record.model,
+                    json.dumps(record.parameters, sort_keys=True),
+                    record.quality,
+                    record.spp,
+                    record.seed,
+                    record.width,
+                    record.height,
+                    record.seconds,
+                    record.noise,
+                    record.fibers_kept,
+                    record.control_points,
+                    record.variant,
+                    record.object_sha256,
+                    utc_now(),
+                ),
+            )
+            return cursor.lastrowid
+
+    def renders_of_shot(self, shot_id: int, model: str | None = None) -> list[sqlite3.Row]:
+        """A shot's renders, oldest first (optionally of one model)."""
+        query = "SELECT * FROM renders WHERE shot_id = ?" + (" AND model = ?" if model else "") + " ORDER BY id"
+        return self.db.execute(query, (shot_id, model) if model else (shot_id,)).fetchall()
+
     # -- integrity -------------------------------------------------------------------
 
     def verify(self, *, rehash: bool = False) -> VerifyReport:
@@ -240,7 +314,9 @@ class Workspace:
         referenced = {row[0] for row in self.db.execute("SELECT sha256 FROM objects")}
         used = {
             sha
-            for row in self.db.execute("SELECT object_sha256, mask_sha256 FROM images")
+            for row in self.db.execute(
+                "SELECT object_sha256, mask_sha256 FROM images UNION ALL SELECT object_sha256, NULL FROM renders"
+            )
             for sha in row
             if sha is not None
         }

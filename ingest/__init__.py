@@ -1,7 +1,7 @@
 """Ingest: the session manifest, linear raw decoding, exposure/ISO normalisation, into the workspace."""
 
 from ingest.exposure import exposure_scale, resolve_exposure
-from ingest.manifest import CaptureSession, Exposure, ManifestError, Shot, load_session
+from ingest.manifest import CaptureSession, Exposure, ManifestError, Shot, load_session, parse_session
 from ingest.pipeline import IngestReport, ShotOutcome, ingest_session
 from ingest.raw_decode import DEMOSAIC_MODES, LinearImage, RawDecodeError, RawFile
 
@@ -19,5 +19,6 @@ __all__ = [
     "exposure_scale",
     "ingest_session",
     "load_session",
+    "parse_session",
     "resolve_exposure",
 ]

@@ -370,6 +370,13 @@ def load_session(session_dir: str | Path) -> CaptureSession:
         raise ManifestError(manifest_path, ["not found: a session folder needs a session.toml"]) from None
     except OSError as error:
         raise ManifestError(manifest_path, [f"cannot read: {error.strerror}"]) from None
+    return parse_session(raw_bytes, root)
+
+
+def parse_session(raw_bytes: bytes, root: str | Path) -> CaptureSession:
+    """Validate a manifest's bytes as the session.toml of folder `root` (where its files are)."""
+    root = Path(root)
+    manifest_path = root / MANIFEST_NAME
     try:
         text = raw_bytes.decode("utf-8")
         data = tomllib.loads(text)

@@ -119,7 +119,9 @@ def register(mi) -> str:
             density_r = self._theta_density(theta_o, -theta_i, beta_r) * n_r
             density_tt = self._theta_density(theta_o, -theta_i, beta_tt) * n_tt
             pdf = (p_r * density_r + (1.0 - p_r) * density_tt) / dr.maximum(cos_theta_o, 1e-7)
-            return value, pdf
+            # A degenerate curve frame (a zero-length segment) gives no direction: contribute nothing.
+            valid = dr.all(dr.isfinite(value)) & dr.isfinite(pdf)
+            return dr.select(valid, value, 0.0), dr.select(valid, pdf, 0.0)
 
         def _lobe_probability(self):
             weight_r, weight_tt = self._lobe_weights()

@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 from tqdm import tqdm
@@ -30,37 +31,31 @@ def _open_workspace(args) -> Workspace:
     return Workspace(args.workspace if args.workspace is not None else default_workspace_path())
 
 
-def _print_ingest(report, as_json: bool) -> int:
-    if as_json:
-        print(json.dumps(report.to_dict(), indent=2))
-    else:
-        rows = []
-        for outcome in report.shots:
-            note = outcome.error or ""
-            if outcome.changed:
-                note = "file changed since the last ingest: new image version"
-            if outcome.dark:
-                note = (note + "; " if note else "") + f"dark {outcome.dark} subtracted"
-            rows.append(
-                [
-                    outcome.file,
-                    outcome.status,
-                    f"{outcome.scale:.4g}" if outcome.scale is not None else "",
-                    f"{100 * outcome.clipped_fraction:.2f}%" if outcome.clipped_fraction is not None else "",
-                    (outcome.image or "")[:12],
-                    note,
-                ]
-            )
-        print(_table(rows, ["file", "status", "scale", "clipped", "image", "note"]))
-        done = len(report.shots) - report.failed
-        print(f"\n{report.session}: {done} of {len(report.shots)} shots in the workspace ({report.seconds:.1f} s)")
-        for outcome in report.shots:
-            if outcome.status == "failed":
-                print(f"ingest: {outcome.file}: {outcome.error}", file=sys.stderr)
-    return EXIT_SOME_FAILED if report.failed else EXIT_OK
+def _print_ingest(report) -> None:
+    rows = []
+    for outcome in report.shots:
+        note = outcome.error or ""
+        if outcome.changed:
+            note = "file changed since the last ingest: new image version"
+        if outcome.dark:
+            note = (note + "; " if note else "") + f"dark {outcome.dark} subtracted"
+        rows.append(
+            [
+                outcome.file,
+                outcome.status,
+                f"{outcome.scale:.4g}" if outcome.scale is not None else "",
+                f"{100 * outcome.clipped_fraction:.2f}%" if outcome.clipped_fraction is not None else "",
+                (outcome.image or "")[:12],
+                note,
+            ]
+        )
+    print(_table(rows, ["file", "status", "scale", "clipped", "image", "note"]))
+    done = len(report.shots) - report.failed
+    print(f"\n{report.session}: {done} of {len(report.shots)} shots in the workspace ({report.seconds:.1f} s)")
 
 
-def _run_ingest(session_dir: Path, workspace: Workspace, args) -> int:
+def _ingest_stage(session_dir: Path, workspace: Workspace, args):
+    """(exit status, the session's name or None, the JSON report or None); prints the table unless --json."""
     from ingest import ManifestError, ingest_session, load_session
 
     try:
@@ -68,7 +63,7 @@ def _run_ingest(session_dir: Path, workspace: Workspace, args) -> int:
     except ManifestError as error:
         print(f"ingest: invalid manifest, nothing was written ({len(error.problems)} problem(s)):", file=sys.stderr)
         print(str(error), file=sys.stderr)
-        return EXIT_INVALID
+        return EXIT_INVALID, None, None
     with tqdm(
         total=len(session.shots), unit="shot", desc=f"ingest {session.name}", file=sys.stderr, disable=None
     ) as bar:
@@ -80,28 +75,92 @@ def _run_ingest(session_dir: Path, workspace: Workspace, args) -> int:
             compression=args.compression,
             on_progress=lambda outcome: bar.update(1),
         )
-    return _print_ingest(report, args.json)
+    if not args.json:
+        _print_ingest(report)
+    for outcome in report.shots:
+        if outcome.status == "failed":
+            print(f"ingest: {outcome.file}: {outcome.error}", file=sys.stderr)
+    return (EXIT_SOME_FAILED if report.failed else EXIT_OK), session.name, report.to_dict()
+
+
+def _render_stage(workspace: Workspace, session: str, args):
+    """(exit status, the JSON report or None); prints the table unless --json."""
+    from render_backend.mitsuba_setup import RenderSetupError
+    from swatchlab.render_jobs import RenderJobError, outcomes_to_dict, render_session
+
+    total = sum(row["role"] == "sample" for row in workspace.images_of_session(session))
+    try:
+        with tqdm(total=total, unit="render", desc=f"render {args.model}", file=sys.stderr, disable=None) as bar:
+            outcomes = render_session(
+                workspace,
+                session,
+                model=args.model,
+                quality=args.quality,
+                spp=args.spp,
+                seed=args.seed,
+                on_progress=lambda outcome: bar.update(1),
+            )
+    except (RenderJobError, RenderSetupError) as error:
+        print(f"render: {error}", file=sys.stderr)
+        return EXIT_SOME_FAILED, None
+    if not args.json:
+        rows = [
+            [
+                o.file,
+                o.material,
+                o.model,
+                str(o.spp),
+                f"{o.seconds:.1f}",
+                f"{o.noise:.3f}",
+                str(o.fibers_kept),
+                o.render[:12],
+            ]
+            for o in outcomes
+        ]
+        print(_table(rows, ["file", "material", "model", "spp", "seconds", "noise", "fibers", "render"]))
+    return EXIT_OK, outcomes_to_dict(session, outcomes)
 
 
 def cmd_ingest(args) -> int:
     with _open_workspace(args) as workspace:
-        return _run_ingest(Path(args.session_dir), workspace, args)
+        status, _, report = _ingest_stage(Path(args.session_dir), workspace, args)
+    if args.json and report is not None:
+        print(json.dumps(report, indent=2))
+    return status
+
+
+def cmd_render(args) -> int:
+    with _open_workspace(args) as workspace:
+        status, report = _render_stage(workspace, args.session, args)
+    if args.json and report is not None:
+        print(json.dumps(report, indent=2))
+    return status
 
 
 def cmd_demo(args) -> int:
+    """The whole pipeline on the built-in session; each stage says how long it took."""
     from swatchlab.demo_session import write_demo_session
 
+    stages: dict[str, dict | None] = {}
+    where = sys.stderr if args.json else sys.stdout  # with --json, stdout carries the report alone
     with _open_workspace(args) as workspace:
+        started = time.perf_counter()
         session_dir = write_demo_session(workspace.root / "demo")
-        print(f"demo session written to {session_dir}", file=sys.stderr)
-        status = _run_ingest(session_dir, workspace, args)
-        # With --json, stdout carries the report alone.
-        where = sys.stderr if args.json else sys.stdout
+        print(f"[demo] session written to {session_dir} ({time.perf_counter() - started:.1f} s)", file=where)
+        started = time.perf_counter()
+        status, session, stages["ingest"] = _ingest_stage(session_dir, workspace, args)
+        print(f"[demo] ingest: {time.perf_counter() - started:.1f} s", file=where)
+        if status == EXIT_OK:
+            started = time.perf_counter()
+            status, stages["render"] = _render_stage(workspace, session, args)
+            print(f"[demo] render {args.model} at {args.quality}: {time.perf_counter() - started:.1f} s", file=where)
         print(f"\nworkspace:  {workspace.root.resolve()}", file=where)
         print(f"catalogue:  {(workspace.root / 'catalog.sqlite').resolve()}", file=where)
         print(f"images:     {workspace.objects.root.resolve()}", file=where)
         print(f"session:    {session_dir.resolve()}", file=where)
-        return status
+    if args.json:
+        print(json.dumps(stages, indent=2))
+    return status
 
 
 def cmd_check(args) -> int:
@@ -146,6 +205,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ingest_options.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
 
+    render_options = argparse.ArgumentParser(add_help=False)
+    render_options.add_argument("--model", choices=("fiber",), default="fiber", help="the appearance model")
+    render_options.add_argument(
+        "--quality", choices=("preview", "standard", "final"), default="standard", help="spp, path depth, fiber density"
+    )
+    render_options.add_argument(
+        "--spp", type=_positive_int, default=None, help="samples per pixel (overrides --quality)"
+    )
+    render_options.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (renders are deterministic)")
     parser = argparse.ArgumentParser(prog="swatchlab", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     ingest = commands.add_parser(
@@ -154,9 +222,17 @@ def build_parser() -> argparse.ArgumentParser:
     ingest.add_argument("session_dir", metavar="SESSION_DIR", help="folder with session.toml and the raw files")
     ingest.set_defaults(handler=cmd_ingest)
     demo = commands.add_parser(
-        "demo", parents=[common, ingest_options], help="write the built-in demo session and run the pipeline on it"
+        "demo",
+        parents=[common, ingest_options, render_options],
+        help="write the built-in demo session and run the pipeline on it",
     )
-    demo.set_defaults(handler=cmd_demo)
+    demo.set_defaults(handler=cmd_demo, quality="preview")
+    render = commands.add_parser(
+        "render", parents=[common, render_options], help="render every sample shot's configuration"
+    )
+    render.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
+    render.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    render.set_defaults(handler=cmd_render)
     check = commands.add_parser("check", parents=[common], help="verify the workspace's catalogue against its store")
     check.add_argument("--rehash", action="store_true", help="also re-hash every object (slow)")
     check.add_argument("--json", action="store_true")

@@ -116,10 +116,16 @@ def test_temporaries_of_dead_writers_are_swept_and_live_ones_kept(tmp_path):
     alive.write_bytes(b"in flight")
     # A writer in another process holds its temp file's lock until it finishes or dies.
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import fcntl, os, sys, time; fd = os.open(sys.argv[1], os.O_RDONLY);"
-         " fcntl.flock(fd, fcntl.LOCK_EX); print('locked', flush=True); time.sleep(60)", str(alive)],
-        stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-c",
+            "import fcntl, os, sys, time; fd = os.open(sys.argv[1], os.O_RDONLY);"
+            " fcntl.flock(fd, fcntl.LOCK_EX); print('locked', flush=True); time.sleep(60)",
+            str(alive),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline().strip() == "locked"
         assert store.sweep_temporaries() == [dead]
@@ -132,17 +138,32 @@ def test_temporaries_of_dead_writers_are_swept_and_live_ones_kept(tmp_path):
 
 def _record(shot_id: int, sha: str) -> ImageRecord:
     return ImageRecord(
-        shot_id=shot_id, raw_sha256="r" * 64, raw_bytes=1, recipe={"v": 1}, object_sha256=sha, object_bytes=1,
-        mask_sha256=None, mask_bytes=0, width=2, height=2, iso=100, exposure_s=0.01, f_number=8, scale=1.0,
-        clipped_fraction=0.0, dark_image_id=None, seconds=0.0,
-    )  # fmt: skip
+        shot_id=shot_id,
+        raw_sha256="r" * 64,
+        raw_bytes=1,
+        recipe={"v": 1},
+        object_sha256=sha,
+        object_bytes=1,
+        mask_sha256=None,
+        mask_bytes=0,
+        width=2,
+        height=2,
+        iso=100,
+        exposure_s=0.01,
+        f_number=8,
+        scale=1.0,
+        clipped_fraction=0.0,
+        dark_image_id=None,
+        seconds=0.0,
+    )
 
 
 def test_rows_need_their_objects_and_verify_finds_every_fault(tmp_path):
     with Workspace(tmp_path / "ws") as workspace:
         _, manifest_id = workspace.record_manifest("s", "/x", "text", "sha")
-        shot_id = workspace.record_shot(manifest_id, 0, file="a", role="sample", material="m", split="fit",
-                                        configuration={})  # fmt: skip
+        shot_id = workspace.record_shot(
+            manifest_id, 0, file="a", role="sample", material="m", split="fit", configuration={}
+        )
         with pytest.raises(RuntimeError, match="not in the store"):
             workspace.add_image(_record(shot_id, "a" * 64))
         assert workspace.db.execute("SELECT COUNT(*) FROM images").fetchone()[0] == 0

@@ -34,10 +34,22 @@ def crash_session(tmp_path_factory):
 
 def _start(session, workspace, jobs: int) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "swatchlab", "ingest", str(session), "--workspace", str(workspace), "--json",
-         "--jobs", str(jobs)],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, start_new_session=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "swatchlab",
+            "ingest",
+            str(session),
+            "--workspace",
+            str(workspace),
+            "--json",
+            "--jobs",
+            str(jobs),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
 
 
 def _catalogued_images(workspace) -> int:

@@ -3,8 +3,10 @@
 import hashlib
 import json
 
+import numpy as np
 from conftest import run_cli
 
+from catalog import Workspace
 from ingest import load_session
 from swatchlab.demo_session import write_demo_session
 
@@ -27,12 +29,29 @@ def test_demo_session_is_valid_and_deterministic(tmp_path):
 
 def test_swatchlab_demo_runs_and_says_where_everything_is(tmp_path):
     workspace = tmp_path / "ws"
-    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half")
+    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--json")
     assert result.returncode == 0, result.stderr
-    assert f"catalogue:  {workspace / 'catalog.sqlite'}" in result.stdout
-    assert (workspace / "demo" / "session.toml").is_file()
-    again = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--json")
-    report = json.loads(again.stdout)
-    assert {shot["status"] for shot in report["shots"]} == {"unchanged"}
+    assert f"catalogue:  {workspace / 'catalog.sqlite'}" in result.stderr
+    assert "[demo] ingest:" in result.stderr and "[demo] render fiber at preview:" in result.stderr
+    stages = json.loads(result.stdout)
+    assert {shot["status"] for shot in stages["ingest"]["shots"]} == {"ingested"}
+    renders = stages["render"]["renders"]
+    assert len(renders) == 6 and {r["material"] for r in renders} == {"silk", "cotton"}
+    assert all(r["spp"] == 16 and r["fibers_kept"] > 0 for r in renders)
+    with Workspace(workspace) as ws:
+        rows = ws.db.execute(
+            "SELECT r.width, r.height, i.width, i.height, r.object_sha256 FROM renders r"
+            " JOIN images i ON r.image_id = i.id"
+        ).fetchall()
+        assert len(rows) == 6
+        for render_w, render_h, image_w, image_h, sha in rows:
+            assert (render_w, render_h) == (image_w, image_h)  # the photograph's own pixel grid
+            image = ws.objects.get(sha)["RGB"]
+            assert image.shape == (image_h, image_w, 3) and np.isfinite(image).all() and image.mean() > 0
     check = run_cli("check", "--workspace", str(workspace), "--rehash")
     assert check.returncode == 0 and "workspace is consistent" in check.stdout
+    # Ingest again is a no-op; a render of an unknown session says what exists.
+    again = run_cli("ingest", str(workspace / "demo"), "--workspace", str(workspace), "--json", "--demosaic", "half")
+    assert {shot["status"] for shot in json.loads(again.stdout)["shots"]} == {"unchanged"}
+    missing = run_cli("render", "nope", "--workspace", str(workspace))
+    assert missing.returncode == 1 and "no session 'nope'" in missing.stderr and "demo" in missing.stderr

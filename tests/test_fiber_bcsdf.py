@@ -54,8 +54,9 @@ def test_sampling_matches_pdf_chi_square(mi, params, theta_i_deg):
     sample_func, pdf_func = BSDFAdapter(
         "fiber_bcsdf", {"type": "fiber_bcsdf", **params}, wi=local_direction(theta_i_deg)
     )
-    test = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func, sample_dim=3,
-                         res=101, ires=16)  # fmt: skip
+    test = ChiSquareTest(
+        domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func, sample_dim=3, res=101, ires=16
+    )
     assert test.run(), test.messages
 
 
@@ -80,15 +81,22 @@ def albedo_by_quadrature(params, theta_i_deg: float) -> np.ndarray:
 
     def energy(beta_deg):
         beta = math.radians(beta_deg)
-        return quad(lambda t: normalized_gaussian(t, -theta_i, beta) * math.cos(t) ** 2, -math.pi / 2, math.pi / 2,
-                    points=[-theta_i], limit=200)[0]  # fmt: skip
+        return quad(
+            lambda t: normalized_gaussian(t, -theta_i, beta) * math.cos(t) ** 2,
+            -math.pi / 2,
+            math.pi / 2,
+            points=[-theta_i],
+            limit=200,
+        )[0]
 
     c_r, c_tt = np.broadcast_to(params["c_r"], 3), np.broadcast_to(params["c_tt"], 3)
     return c_r * energy(params["beta_r_deg"]) + (1 - c_r) * c_tt * energy(params["beta_tt_deg"])
 
 
-@pytest.mark.parametrize(("params", "theta_i_deg"), [*CHI2_CASES, ({"c_r": 0.999, "beta_r_deg": 1.0, "c_tt": 0.999,
-                         "beta_tt_deg": 45.0, "gamma_tt_deg": 1.0}, 89.9)])  # fmt: skip
+@pytest.mark.parametrize(
+    ("params", "theta_i_deg"),
+    [*CHI2_CASES, ({"c_r": 0.999, "beta_r_deg": 1.0, "c_tt": 0.999, "beta_tt_deg": 45.0, "gamma_tt_deg": 1.0}, 89.9)],
+)
 def test_white_furnace_matches_quadrature_and_never_exceeds_one(mi, params, theta_i_deg):
     sampled, uniform = furnace(mi, plugin(mi, **params), theta_i_deg)
     expected = albedo_by_quadrature(params, theta_i_deg)

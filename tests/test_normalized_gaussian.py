@@ -82,8 +82,15 @@ def test_normalized_gaussian_conserves_energy(mu_deg, sigma_deg):
     points = [min(max(mu + k * sigma, -math.pi / 2), math.pi / 2) for k in (-4, -1, 0, 1, 4)]
 
     def integral(weight):
-        value, _ = quad(lambda t: normalized_gaussian(t, mu, sigma) * weight(t), -math.pi / 2, math.pi / 2,
-                        points=points, limit=200, epsabs=1e-14, epsrel=1e-12)  # fmt: skip
+        value, _ = quad(
+            lambda t: normalized_gaussian(t, mu, sigma) * weight(t),
+            -math.pi / 2,
+            math.pi / 2,
+            points=points,
+            limit=200,
+            epsabs=1e-14,
+            epsrel=1e-12,
+        )
         return value
 
     assert integral(lambda t: math.cos(t) ** 2) <= 1.0 + 1e-12

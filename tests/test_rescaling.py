@@ -59,7 +59,10 @@ def test_beta_tt_is_clamped_to_10_degrees_while_its_curve_keeps_1_to_45():
     low, high = rescaling.fit_bounds_unit("beta_tt_deg")
     assert rescaling.from_unit("beta_tt_deg", low) == pytest.approx(10.0, abs=1e-12) and high == 1.0
     clamped = rescaling.clamp_for_fit("beta_tt_deg", np.array([0.0, 0.2, low, 0.9, 1.3]))
-    np.testing.assert_allclose(rescaling.from_unit("beta_tt_deg", clamped), [10, 10, 10, rescaling.from_unit(
-        "beta_tt_deg", 0.9), 45], atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        rescaling.from_unit("beta_tt_deg", clamped),
+        [10, 10, 10, rescaling.from_unit("beta_tt_deg", 0.9), 45],
+        atol=1e-12,
+    )
     # The other widths keep their whole curve.
     assert rescaling.fit_bounds_unit("gamma_tt_deg") == (0.0, 1.0)

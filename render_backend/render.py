@@ -1,0 +1,252 @@
+"""Render a shot's configuration with an appearance model: `render(configuration, model, parameters, quality)`.
+
+A scene holds only what the configuration needs: the sensor, the point light,
+and the fibers of the part of the sample that the camera sees (plus a margin
+for shadows and multiple scattering). Models register in MODELS, quality
+presets in QUALITIES; a fourth model is one builder and one line.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from configuration import Configuration, Spectrum
+from render_backend.fabric_geometry import Fibers, Region, generate_fabric, load_fibers
+from render_backend.fabric_presets import preset
+
+
+@dataclass(frozen=True)
+class Quality:
+    """A point on the speed/accuracy curve: samples per pixel, path depth, and share of fibers kept."""
+
+    name: str
+    spp: int
+    max_depth: int
+    fiber_density: float
+
+
+QUALITIES: dict[str, Quality] = {
+    q.name: q
+    for q in (
+        Quality("preview", spp=16, max_depth=6, fiber_density=0.25),
+        Quality("standard", spp=64, max_depth=12, fiber_density=0.5),
+        Quality("final", spp=256, max_depth=24, fiber_density=1.0),
+    )
+}
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """A linear RGB render (float32, H x W x 3) and how it was made."""
+
+    image: np.ndarray
+    model: str
+    parameters: dict
+    quality: str
+    spp: int
+    seed: int
+    seconds: float
+    noise: float  # relative RMS noise of the image, from two independent half-sample renders
+    fibers_kept: int
+    control_points: int  # the scene's size: total fiber length over the control-point spacing
+    variant: str
+
+
+def quality_preset(name: str) -> Quality:
+    try:
+        return QUALITIES[name]
+    except KeyError:
+        raise ValueError(f"quality {name!r}: expected one of {', '.join(QUALITIES)}") from None
+
+
+def _camera_rays(configuration: Configuration, resolution: tuple[int, int], samples: int = 9):
+    """World-space rays through a grid of points spanning the image (corners and edges included)."""
+    camera = configuration.camera
+    position, target, up = (np.asarray(v, float) for v in (camera.position, camera.target, camera.up))
+    forward = (target - position) / np.linalg.norm(target - position)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, forward)
+    width, height = resolution
+    half_w = math.tan(math.radians(camera.fov_deg) / 2)
+    half_h = half_w * height / width
+    u, v = np.meshgrid(np.linspace(-1, 1, samples), np.linspace(-1, 1, samples))
+    directions = forward + (u.ravel()[:, None] * half_w) * right + (v.ravel()[:, None] * half_h) * true_up
+    return position, directions / np.linalg.norm(directions, axis=1, keepdims=True)
+
+
+def visible_region(configuration: Configuration, resolution: tuple[int, int]) -> Region:
+    """The part of the z = 0 plane the camera sees, in the sample's own (rotated) frame, clipped to the sample."""
+    sample = configuration.sample
+    half_w, half_h = sample.size_m[0] / 2, sample.size_m[1] / 2
+    whole = Region(-half_w, half_w, -half_h, half_h)
+    origin, directions = _camera_rays(configuration, resolution)
+    down = directions[:, 2] < -1e-9
+    if not down.all():
+        return whole  # the view reaches the horizon: anything may be seen
+    t = -origin[2] / directions[:, 2]
+    hits = origin[:2] + t[:, None] * directions[:, :2]
+    angle = -math.radians(sample.rotation_deg)
+    c, s = math.cos(angle), math.sin(angle)
+    local = hits @ np.array([[c, -s], [s, c]]).T
+    seen = Region(local[:, 0].min(), local[:, 0].max(), local[:, 1].min(), local[:, 1].max())
+    return seen.intersection(whole)
+
+
+def light_rgb(spectrum: Spectrum) -> tuple[float, float, float]:
+    """A light spectrum as linear Rec.709 RGB, scaled so that D65 is (1, 1, 1)."""
+    from render_backend.mitsuba_setup import load_mitsuba
+
+    mi = load_mitsuba()
+
+    if spectrum.kind == "d65":
+        return (1.0, 1.0, 1.0)
+    if spectrum.kind == "blackbody":
+        wavelengths = np.arange(360.0, 831.0, 5.0)
+        metres = wavelengths * 1e-9
+        values = 1.0 / (metres**5 * (np.exp(0.014387769 / (metres * spectrum.kelvin)) - 1.0))
+    else:
+        wavelengths, values = np.asarray(spectrum.wavelengths_nm), np.asarray(spectrum.values)
+    rgb = np.array(mi.spectrum_list_to_srgb(list(wavelengths), list(values), bounded=False))
+    d65_wavelengths = np.arange(360.0, 831.0, 5.0)
+    d65_values = np.array(mi.cie_d65(mi.Float(d65_wavelengths)))
+    d65 = np.array(mi.spectrum_list_to_srgb(list(d65_wavelengths), list(d65_values), bounded=False))
+    rgb = rgb / d65
+    luminance = 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
+    return tuple(float(v) for v in rgb / luminance)
+
+
+def sample_fibers(
+    configuration: Configuration,
+    fabric: str | Path,
+    resolution: tuple[int, int],
+    quality: Quality,
+    *,
+    seed: int = 0,
+    cull: bool = True,
+) -> Fibers:
+    """The fibers a configuration needs: those in the visible region plus a margin, in world space.
+    `fabric` is a preset name (str) or a traced-fiber file (Path)."""
+    sample = configuration.sample
+    whole = Region(-sample.size_m[0] / 2, sample.size_m[0] / 2, -sample.size_m[1] / 2, sample.size_m[1] / 2)
+    region = visible_region(configuration, resolution) if cull else whole
+    if isinstance(fabric, str):
+        weave = preset(fabric).weave
+        margin = 3 * weave.yarn_spacing_m + 4 * weave.thickness_m
+        fibers = generate_fabric(
+            weave, region.grown(margin).intersection(whole), seed=seed, density=quality.fiber_density
+        )
+    else:
+        traced = load_fibers(fabric)
+        margin = 4 * float(np.ptp(traced.points[:, 2])) + 1e-3
+        fibers = traced.clipped(region.grown(margin).intersection(whole))
+    return fibers.rotated(sample.rotation_deg)
+
+
+def _fiber_shapes(mi, fibers: Fibers, parameters: dict, folder: Path) -> dict:
+    from render_backend.fiber_bcsdf import PLUGIN_NAME, register
+
+    register(mi)
+    if fibers.count == 0:
+        return {}
+    path = fibers.write(folder / "fibers.txt", mitsuba_padding=True)
+    bsdf = {"type": PLUGIN_NAME, **{k: list(v) if isinstance(v, tuple | list) else v for k, v in parameters.items()}}
+    return {"fabric": {"type": "bsplinecurve", "filename": str(path), "bsdf": bsdf}}
+
+
+MODELS: dict[str, Callable] = {"fiber": _fiber_shapes}
+
+
+def build_scene(
+    mi, configuration: Configuration, shapes: dict, resolution: tuple[int, int], quality: Quality, spp: int
+):
+    camera, light = configuration.camera, configuration.light
+    intensity = [v * light.intensity_w_sr for v in light_rgb(light.spectrum)]
+    scene = {
+        "type": "scene",
+        "integrator": {"type": "path", "max_depth": quality.max_depth},
+        "sensor": {
+            "type": "perspective",
+            "fov": camera.fov_deg,
+            "fov_axis": "x",
+            "to_world": mi.ScalarTransform4f().look_at(origin=camera.position, target=camera.target, up=camera.up),
+            "film": {
+                "type": "hdrfilm",
+                "width": resolution[0],
+                "height": resolution[1],
+                "pixel_format": "rgb",
+                "rfilter": {"type": "box"},
+            },
+            "sampler": {"type": "independent", "sample_count": spp},
+        },
+        "light": {"type": "point", "position": list(light.position), "intensity": {"type": "rgb", "value": intensity}},
+        **shapes,
+    }
+    return mi.load_dict(scene)
+
+
+def render(
+    configuration: Configuration,
+    model: str,
+    parameters: dict,
+    quality: str | Quality,
+    *,
+    resolution: tuple[int, int],
+    fabric: str | Path,
+    seed: int = 0,
+    spp: int | None = None,
+    geometry_seed: int = 0,
+    cull: bool = True,
+) -> RenderResult:
+    """Render `configuration` with `model` ('fiber'), fiber `parameters` (manifest names), at `resolution`
+    (width, height). `fabric` is a preset name (str) or a traced-fiber file (Path). `seed` drives the
+    Monte Carlo samples, `geometry_seed` the procedural fabric (one fabric, whatever is rendered of it).
+    `cull=False` builds the whole sample (for checking that culling changes nothing visible)."""
+    from render_backend.mitsuba_setup import load_mitsuba
+
+    if model not in MODELS:
+        raise ValueError(f"model {model!r}: expected one of {', '.join(MODELS)}")
+    if configuration.sample is None:
+        raise ValueError("render: the configuration has no sample placement (a chart shot?)")
+    quality = quality if isinstance(quality, Quality) else quality_preset(quality)
+    spp = spp or quality.spp
+    if spp < 2:
+        raise ValueError(f"spp {spp}: expected at least 2 (the noise estimate needs two half renders)")
+    mi = load_mitsuba()
+    import drjit as dr
+
+    started = time.perf_counter()
+    fibers = sample_fibers(configuration, fabric, resolution, quality, seed=geometry_seed, cull=cull)
+    with tempfile.TemporaryDirectory(prefix="swatchlab-scene-") as folder:
+        shapes = MODELS[model](mi, fibers, parameters, Path(folder))
+        scene = build_scene(mi, configuration, shapes, resolution, quality, spp // 2)
+    halves = []
+    for half in range(2):
+        image = mi.render(scene, seed=2 * seed + half, spp=spp // 2)
+        dr.sync_thread()
+        halves.append(np.array(image, dtype=np.float32))
+    image = 0.5 * (halves[0] + halves[1])
+    seconds = time.perf_counter() - started
+    lit = image.mean(axis=2) > 0
+    mean = float(image[lit].mean()) if lit.any() else 0.0
+    noise = float(np.sqrt(np.mean((halves[0][lit] - halves[1][lit]) ** 2)) / 2 / mean) if mean > 0 else 0.0
+    return RenderResult(
+        image=np.ascontiguousarray(image),
+        model=model,
+        parameters=dict(parameters),
+        quality=quality.name,
+        spp=2 * (spp // 2),
+        seed=seed,
+        seconds=seconds,
+        noise=noise,
+        fibers_kept=fibers.count,
+        control_points=len(fibers.points),
+        variant=mi.variant(),
+    )

@@ -1,0 +1,139 @@
+"""`swatchlab render`: render every sample shot of a session in its own configuration, and catalogue each render.
+
+Each shot renders at its photograph's resolution, with its material's fiber
+parameters: the preset's, overridden by the manifest's `[materials.M.parameters]`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from catalog import Workspace
+from catalog.workspace import RenderRecord
+from configuration import Configuration, MaterialSpec
+from ingest import parse_session
+
+
+class RenderJobError(ValueError):
+    """The session cannot be rendered as asked; the message says why and what to do."""
+
+
+@dataclass
+class RenderOutcome:
+    file: str
+    material: str
+    model: str
+    render: str  # object sha256
+    render_path: str
+    spp: int
+    seconds: float
+    noise: float
+    fibers_kept: int
+    control_points: int
+
+
+def material_parameters(spec: MaterialSpec) -> dict:
+    """The fiber parameters a material renders with: its preset's, overridden by the manifest."""
+    from render_backend.fabric_presets import preset
+
+    base = dict(preset(spec.preset).parameters) if spec.preset else {}
+    base.update(spec.parameters)
+    missing = {"c_r", "beta_r_deg", "c_tt", "beta_tt_deg", "gamma_tt_deg"} - set(base)
+    if missing:
+        raise RenderJobError(
+            f"material {spec.name!r}: no preset, and [materials.{spec.name}.parameters] lacks {', '.join(sorted(missing))}"
+        )
+    return base
+
+
+def fabric_of(spec: MaterialSpec, root: Path) -> str | Path:
+    """A preset name, or the traced-fiber file (a Path) of a material."""
+    return root / spec.geometry_file if spec.geometry_file else spec.preset
+
+
+def render_session(
+    workspace: Workspace,
+    session_name: str,
+    *,
+    model: str = "fiber",
+    quality: str = "preview",
+    spp: int | None = None,
+    seed: int = 0,
+    on_progress: Callable[[RenderOutcome], None] | None = None,
+) -> list[RenderOutcome]:
+    """Render the newest image of every sample shot of `session_name`; returns what was stored."""
+    from render_backend.render import render
+
+    manifest = workspace.latest_manifest(session_name)
+    if manifest is None:
+        known = ", ".join(workspace.session_names()) or "none yet"
+        raise RenderJobError(
+            f"no session {session_name!r} in {workspace.root} (sessions: {known}); run swatchlab ingest"
+        )
+    session = parse_session(manifest["text"].encode(), manifest["root"])
+    shots = [row for row in workspace.images_of_session(session_name) if row["role"] == "sample"]
+    if not shots:
+        raise RenderJobError(f"session {session_name!r} has no ingested sample shots to render")
+    outcomes = []
+    for row in shots:
+        spec = session.materials[row["material"]]
+        parameters = material_parameters(spec)
+        configuration = Configuration.from_dict(json.loads(row["configuration"]))
+        result = render(
+            configuration,
+            model,
+            parameters,
+            quality,
+            resolution=(row["width"], row["height"]),
+            fabric=fabric_of(spec, session.root),
+            seed=seed,
+            spp=spp,
+        )
+        sha, size = workspace.objects.put({"RGB": result.image})
+        workspace.add_render(
+            RenderRecord(
+                shot_id=row["shot_id"],
+                image_id=row["id"],
+                model=model,
+                parameters=_jsonable(parameters),
+                quality=result.quality,
+                spp=result.spp,
+                seed=seed,
+                width=row["width"],
+                height=row["height"],
+                seconds=result.seconds,
+                noise=result.noise,
+                fibers_kept=result.fibers_kept,
+                control_points=result.control_points,
+                variant=result.variant,
+                object_sha256=sha,
+                object_bytes=size,
+            )
+        )
+        outcome = RenderOutcome(
+            file=row["file"],
+            material=row["material"],
+            model=model,
+            render=sha,
+            render_path=str(workspace.objects.path(sha)),
+            spp=result.spp,
+            seconds=result.seconds,
+            noise=result.noise,
+            fibers_kept=result.fibers_kept,
+            control_points=result.control_points,
+        )
+        outcomes.append(outcome)
+        if on_progress:
+            on_progress(outcome)
+    return outcomes
+
+
+def _jsonable(parameters: dict) -> dict:
+    return {k: list(v) if isinstance(v, tuple | list) else v for k, v in parameters.items()}
+
+
+def outcomes_to_dict(session: str, outcomes: list[RenderOutcome]) -> dict:
+    return {"session": session, "renders": [asdict(o) for o in outcomes]}

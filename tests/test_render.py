@@ -1,0 +1,101 @@
+"""Configuration-matched renders: determinism, noise estimates, culling to what the camera sees, light colour."""
+
+import math
+
+import numpy as np
+import pytest
+
+from configuration import Camera, ChartPlacement, Configuration, Light, SamplePlacement, Spectrum
+from render_backend.fabric_presets import PRESETS
+from render_backend.render import light_rgb, quality_preset, render, sample_fibers, visible_region
+
+SAMPLE = SamplePlacement(size_m=(0.05, 0.05))
+
+
+def configuration(distance: float, fov_deg: float, rotation_deg: float = 0.0) -> Configuration:
+    elevation = math.radians(60)
+    position = (0.0, -distance * math.cos(elevation), distance * math.sin(elevation))
+    return Configuration(
+        camera=Camera(position=position, target=(0.0, 0.0, 0.0), up=(0.0, 0.0, 1.0), fov_deg=fov_deg),
+        light=Light(position=(0.05, -0.02, 0.1), spectrum=Spectrum("d65"), intensity_w_sr=0.02),
+        sample=SamplePlacement(size_m=SAMPLE.size_m, rotation_deg=rotation_deg),
+    )
+
+
+# A camera that sees about 1 cm^2 of the 5 cm sample, and one that sees all of it.
+NARROW = configuration(0.06, 10.0)
+WIDE = configuration(0.12, 45.0)
+RESOLUTION = (32, 24)
+
+
+def test_visible_region_is_what_the_camera_sees():
+    narrow = visible_region(NARROW, RESOLUTION)
+    wide = visible_region(WIDE, RESOLUTION)
+    assert 0.5e-4 < narrow.area_m2 < 2e-4  # about a square centimetre
+    assert wide.area_m2 == pytest.approx(0.05 * 0.05)  # the whole sample (clipped to it)
+    turned = visible_region(configuration(0.06, 10.0, rotation_deg=90.0), RESOLUTION)
+    assert turned.area_m2 == pytest.approx(narrow.area_m2, rel=1e-6)
+    assert (turned.x1 - turned.x0) == pytest.approx(narrow.y1 - narrow.y0, rel=1e-6)
+
+
+def test_a_narrow_view_builds_far_fewer_fibers_and_renders_the_same(tmp_path):
+    quality = quality_preset("preview")
+    few = sample_fibers(NARROW, "cotton", RESOLUTION, quality)
+    many = sample_fibers(WIDE, "cotton", RESOLUTION, quality)
+    print(f"kept: narrow view {few.count} fibers / {len(few.points)} points, whole {many.count} / {len(many.points)}")
+    assert few.count < many.count and 8 * len(few.points) < len(many.points)
+    params = PRESETS["cotton"].parameters
+    culled = render(NARROW, "fiber", params, quality, resolution=RESOLUTION, fabric="cotton", seed=5, spp=64)
+    whole = render(NARROW, "fiber", params, quality, resolution=RESOLUTION, fabric="cotton", seed=5, spp=64, cull=False)
+    assert culled.fibers_kept == few.count and culled.control_points == len(few.points)
+    assert whole.control_points > 8 * culled.control_points
+    mean_culled, mean_whole = culled.image.mean(), whole.image.mean()
+    assert mean_culled > 0
+    # Same visible fibers, same camera samples: equal up to the little light the margin drops.
+    assert abs(mean_culled / mean_whole - 1) < 0.02
+    np.testing.assert_allclose(culled.image.mean(axis=(0, 1)), whole.image.mean(axis=(0, 1)), rtol=0.03)
+
+
+def test_render_result_is_deterministic_and_carries_its_noise():
+    params = PRESETS["silk"].parameters
+    first = render(NARROW, "fiber", params, "preview", resolution=RESOLUTION, fabric="silk", seed=1, spp=8)
+    again = render(NARROW, "fiber", params, "preview", resolution=RESOLUTION, fabric="silk", seed=1, spp=8)
+    other = render(NARROW, "fiber", params, "preview", resolution=RESOLUTION, fabric="silk", seed=2, spp=8)
+    assert first.image.shape == (24, 32, 3) and first.image.dtype == np.float32
+    assert np.all(np.isfinite(first.image)) and first.image.mean() > 0
+    np.testing.assert_array_equal(first.image, again.image)
+    assert not np.array_equal(first.image, other.image)
+    assert first.spp == 8 and first.seconds > 0 and first.variant.startswith(("llvm_ad", "cuda_ad"))
+    # The noise estimate from two half renders: more samples, less noise (about 1/sqrt(spp)).
+    more = render(NARROW, "fiber", params, "preview", resolution=RESOLUTION, fabric="silk", seed=1, spp=128)
+    assert 0 < more.noise < first.noise
+    assert more.noise == pytest.approx(first.noise / 4, rel=0.5)
+
+
+def test_traced_fibers_render_and_a_chart_is_refused(tmp_path):
+    from render_backend.fabric_geometry import Region, generate_fabric
+
+    fibers = generate_fabric(PRESETS["twill"].weave, Region(-0.006, 0.006, -0.006, 0.006), density=0.25)
+    path = fibers.write(tmp_path / "traced.txt")
+    result = render(NARROW, "fiber", PRESETS["twill"].parameters, "preview", resolution=RESOLUTION, fabric=path, spp=4)
+    assert 0 < result.fibers_kept <= fibers.count and result.image.mean() > 0
+    chart = Configuration(
+        camera=NARROW.camera,
+        light=NARROW.light,
+        chart=ChartPlacement((0, 0, 0), 0.0, (0.28, 0.22), "BabelColor Average"),
+    )
+    with pytest.raises(ValueError, match="no sample placement"):
+        render(chart, "fiber", {}, "preview", resolution=RESOLUTION, fabric="silk")
+    with pytest.raises(ValueError, match="model 'volume'"):
+        render(NARROW, "volume", {}, "preview", resolution=RESOLUTION, fabric="silk")
+
+
+def test_light_spectra_become_render_rgb():
+    assert light_rgb(Spectrum("d65")) == (1.0, 1.0, 1.0)
+    warm = light_rgb(Spectrum("blackbody", kelvin=2700.0))
+    cool = light_rgb(Spectrum("blackbody", kelvin=12000.0))
+    assert warm[0] > warm[2] and cool[2] > cool[0]
+    for rgb in (warm, cool):
+        assert 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2] == pytest.approx(1.0)
+    flat = light_rgb(Spectrum("tabulated", wavelengths_nm=(380.0, 780.0), values=(1.0, 1.0)))
+    assert flat[0] > 0 and flat[2] > 0
