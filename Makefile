@@ -19,3 +19,4 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/ingest_throughput.py
+	$(VENV)/bin/python benchmarks/fiber_vs_hair.py

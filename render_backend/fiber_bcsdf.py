@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 
 from configuration import FIBER_PARAMETER_DOMAIN
-from render_backend.normalized_gaussian import gaussian_drjit, normalized_gaussian_drjit
+from render_backend.normalized_gaussian import gaussian_drjit, normalization_and_mass_drjit
 
 PLUGIN_NAME = "fiber_bcsdf"
 _HALF_PI = math.pi / 2
@@ -105,19 +105,26 @@ def register(mi) -> str:
             n_tt = gaussian_drjit(deviation, 0.0, gamma_tt) / dr.erf(math.pi / (_SQRT2 * gamma_tt))
             return n_r, n_tt
 
-        def _lobes(self, wi, wo):
-            """(value, pdf) of both lobes together, in solid angle of wo."""
+        def _lobe_terms(self, theta_i):
+            """Per lobe, what depends on theta_i only: (G, truncated mass) for R and for TT."""
+            beta_r, beta_tt, _ = self._widths()
+            return normalization_and_mass_drjit(-theta_i, beta_r), normalization_and_mass_drjit(-theta_i, beta_tt)
+
+        def _lobes(self, wi, wo, terms=None):
+            """(value, pdf) of both lobes together, in solid angle of wo. Each lobe's Gaussian, G and
+            truncated mass are computed once and serve both the value and the pdf."""
             theta_i, _, phi_i = self._angles(wi)
             theta_o, cos_theta_o, phi_o = self._angles(wo)
             beta_r, beta_tt, gamma_tt = self._widths()
+            (norm_r, mass_r), (norm_tt, mass_tt) = terms if terms is not None else self._lobe_terms(theta_i)
             n_r, n_tt = self._azimuthal(phi_o - phi_i, gamma_tt)
+            g_r = gaussian_drjit(theta_o, -theta_i, beta_r)
+            g_tt = gaussian_drjit(theta_o, -theta_i, beta_tt)
             weight_r, weight_tt = self._lobe_weights()
-            m_r = normalized_gaussian_drjit(theta_o, -theta_i, beta_r)
-            m_tt = normalized_gaussian_drjit(theta_o, -theta_i, beta_tt)
-            value = (weight_r * (m_r * n_r) + weight_tt * (m_tt * n_tt)) * cos_theta_o
+            value = (weight_r * (g_r * n_r / norm_r) + weight_tt * (g_tt * n_tt / norm_tt)) * cos_theta_o
             p_r = self._lobe_probability()
-            density_r = self._theta_density(theta_o, -theta_i, beta_r) * n_r
-            density_tt = self._theta_density(theta_o, -theta_i, beta_tt) * n_tt
+            density_r = g_r * n_r / dr.maximum(mass_r, 1e-30)
+            density_tt = g_tt * n_tt / dr.maximum(mass_tt, 1e-30)
             pdf = (p_r * density_r + (1.0 - p_r) * density_tt) / dr.maximum(cos_theta_o, 1e-7)
             # A degenerate curve frame (a zero-length segment) gives no direction: contribute nothing.
             valid = dr.all(dr.isfinite(value)) & dr.isfinite(pdf)
@@ -129,18 +136,10 @@ def register(mi) -> str:
             return dr.select(lum_r + lum_tt > 0, lum_r / (lum_r + lum_tt), 0.5)
 
         @staticmethod
-        def _truncation(mu, sigma):
-            inv = 1.0 / (_SQRT2 * sigma)
-            return dr.erf((-_HALF_PI - mu) * inv), dr.erf((_HALF_PI - mu) * inv)
-
-        def _theta_density(self, theta, mu, sigma):
-            """The Gaussian truncated to [-pi/2, pi/2]: the density theta_o is sampled from."""
-            low, high = self._truncation(mu, sigma)
-            return gaussian_drjit(theta, mu, sigma) / dr.maximum(0.5 * (high - low), 1e-30)
-
-        def _sample_theta(self, u, mu, sigma):
-            low, high = self._truncation(mu, sigma)
-            theta = mu + _SQRT2 * sigma * dr.erfinv(dr.clip(dr.lerp(low, high, u), -1.0 + 1e-7, 1.0 - 1e-7))
+        def _sample_theta(u, mu, sigma, mass):
+            """Invert the truncated Gaussian's CDF: erf(z_low) + 2 u mass, back through erfinv."""
+            low = dr.erf((-_HALF_PI - mu) / (_SQRT2 * sigma))
+            theta = mu + _SQRT2 * sigma * dr.erfinv(dr.clip(dr.fma(2.0 * u, mass, low), -1.0 + 1e-7, 1.0 - 1e-7))
             return dr.clip(theta, -_HALF_PI, _HALF_PI)
 
         # -- the Mitsuba interface -----------------------------------------------------
@@ -149,9 +148,11 @@ def register(mi) -> str:
             front = active & (si.wi.z >= 0)
             theta_i, _, phi_i = self._angles(si.wi)
             beta_r, beta_tt, gamma_tt = self._widths()
+            terms = self._lobe_terms(theta_i)
             choose_r = sample1 < self._lobe_probability()
             beta = dr.select(choose_r, beta_r, beta_tt)
-            theta_o = self._sample_theta(sample2.x, -theta_i, beta)
+            mass = dr.select(choose_r, terms[0][1], terms[1][1])
+            theta_o = self._sample_theta(sample2.x, -theta_i, beta, mass)
             delta_r = 2.0 * dr.asin(dr.clip(2.0 * sample2.y - 1.0, -1.0, 1.0))
             spread = dr.erf(math.pi / (_SQRT2 * gamma_tt))
             delta_tt = math.pi + _SQRT2 * gamma_tt * dr.erfinv(
@@ -161,7 +162,7 @@ def register(mi) -> str:
             sin_t, cos_t = dr.sincos(theta_o)
             sin_p, cos_p = dr.sincos(phi_o)
             wo = mi.Vector3f(cos_t * cos_p, sin_t, cos_t * sin_p)
-            value, pdf = self._lobes(si.wi, wo)
+            value, pdf = self._lobes(si.wi, wo, terms)
 
             bs = dr.zeros(mi.BSDFSample3f)
             bs.wo = dr.select(front, wo, -si.wi)

@@ -127,6 +127,12 @@ def gaussian_normalization_drjit(mu, sigma):
     For mu in [-pi/2, pi/2] (the fiber model's -theta_i) the interval's ends lie
     on either side of mu, so erf(z_high) - erf(z_low) adds two magnitudes.
     """
+    return normalization_and_mass_drjit(mu, sigma)[0]
+
+
+def normalization_and_mass_drjit(mu, sigma):
+    """(G(mu, sigma), the Gaussian's own mass on [-pi/2, pi/2]) from one pair of erf evaluations:
+    the mass normalises the truncated Gaussian the fiber plugin samples theta_o from."""
     import drjit as dr
 
     quarter = math.pi / 4
@@ -147,7 +153,8 @@ def gaussian_normalization_drjit(mu, sigma):
     a = dr.fma(variance, b[1], q[0])
     y_low, y_high = THETA_LOW - mu, THETA_HIGH - mu
     inv_scale = dr.rcp(math.sqrt(2.0) * sigma)
-    erf_part = 0.5 * a * (dr.erf(y_high * inv_scale) - dr.erf(y_low * inv_scale))
+    mass = 0.5 * (dr.erf(y_high * inv_scale) - dr.erf(y_low * inv_scale))
+    erf_part = a * mass
 
     def b_times_g(y):
         polynomial = b[-1]
@@ -155,7 +162,7 @@ def gaussian_normalization_drjit(mu, sigma):
             polynomial = dr.fma(polynomial, y, coefficient)
         return polynomial * gaussian_drjit(y, 0.0, sigma)
 
-    return erf_part - variance * (b_times_g(y_high) - b_times_g(y_low))
+    return erf_part - variance * (b_times_g(y_high) - b_times_g(y_low)), mass
 
 
 def gaussian_drjit(theta, mu, sigma):

@@ -150,7 +150,7 @@ def sample_fibers(
     return fibers.rotated(sample.rotation_deg)
 
 
-def _fiber_shapes(mi, fibers: Fibers, parameters: dict, folder: Path) -> dict:
+def fiber_shapes(mi, fibers: Fibers, parameters: dict, folder: Path) -> dict:
     from render_backend.fiber_bcsdf import PLUGIN_NAME, register
 
     register(mi)
@@ -161,7 +161,7 @@ def _fiber_shapes(mi, fibers: Fibers, parameters: dict, folder: Path) -> dict:
     return {"fabric": {"type": "bsplinecurve", "filename": str(path), "bsdf": bsdf}}
 
 
-MODELS: dict[str, Callable] = {"fiber": _fiber_shapes}
+MODELS: dict[str, Callable] = {"fiber": fiber_shapes}
 
 
 def build_scene(
