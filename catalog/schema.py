@@ -81,6 +81,24 @@ MIGRATIONS: tuple[str, ...] = (
     );
     CREATE INDEX renders_by_shot ON renders(shot_id, model);
     """,
+    # 2 -> 3: colour calibrations of chart shots (the seed's white-constrained matrix).
+    """
+    CREATE TABLE calibrations (
+        id              INTEGER PRIMARY KEY,
+        shot_id         INTEGER NOT NULL REFERENCES shots(id),
+        image_id        INTEGER NOT NULL REFERENCES images(id),
+        matrix          TEXT NOT NULL,
+        anchor_index    INTEGER NOT NULL,
+        white_residual  REAL NOT NULL,
+        mean_delta_e    REAL NOT NULL,
+        verdict         TEXT NOT NULL,
+        report          TEXT NOT NULL,
+        spp             INTEGER NOT NULL,
+        seconds         REAL NOT NULL,
+        created_at      TEXT NOT NULL
+    );
+    CREATE INDEX calibrations_by_shot ON calibrations(shot_id);
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)

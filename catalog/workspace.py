@@ -305,6 +305,39 @@ class Workspace:
         query = "SELECT * FROM renders WHERE shot_id = ?" + (" AND model = ?" if model else "") + " ORDER BY id"
         return self.db.execute(query, (shot_id, model) if model else (shot_id,)).fetchall()
 
+    # -- calibrations ----------------------------------------------------------------
+
+    def add_calibration(self, *, shot_id: int, image_id: int, report: dict, spp: int, seconds: float) -> int:
+        """Store a calibration (the `calib` JSON report); a new row every time, never an overwrite."""
+        with self._transaction():
+            cursor = self.db.execute(
+                "INSERT INTO calibrations(shot_id, image_id, matrix, anchor_index, white_residual, mean_delta_e,"
+                " verdict, report, spp, seconds, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    shot_id,
+                    image_id,
+                    json.dumps(report["matrix"]),
+                    report["anchor_index"],
+                    report["white_residual"],
+                    report["delta_e"]["mean"],
+                    report["verdict"],
+                    json.dumps(report, sort_keys=True),
+                    spp,
+                    seconds,
+                    utc_now(),
+                ),
+            )
+            return cursor.lastrowid
+
+    def latest_calibration(self, session_name: str) -> sqlite3.Row | None:
+        """The session's newest calibration (under any manifest version), or None."""
+        return self.db.execute(
+            "SELECT calibrations.* FROM calibrations JOIN shots ON calibrations.shot_id = shots.id"
+            " JOIN manifests ON shots.manifest_id = manifests.id JOIN sessions ON manifests.session_id = sessions.id"
+            " WHERE sessions.name = ? ORDER BY calibrations.id DESC LIMIT 1",
+            (session_name,),
+        ).fetchone()
+
     # -- integrity -------------------------------------------------------------------
 
     def verify(self, *, rehash: bool = False) -> VerifyReport:

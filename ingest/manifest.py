@@ -30,7 +30,7 @@ from configuration import (
 MANIFEST_NAME = "session.toml"
 ROLES = ("chart", "sample", "dark")
 SPLITS = ("fit", "holdout")
-CHART_REFERENCES = ("BabelColor Average", "ColorChecker 2005", "ColorChecker N Ohta", "ISO 17321-1")
+CHART_REFERENCES = ("BabelColor Average", "ColorChecker N Ohta", "ISO 17321-1")  # colour-science's spectral sets
 # The classic 24-patch ColorChecker: 11 x 8.5 inches.
 CHART_SIZE_M = (0.2794, 0.2159)
 

@@ -1,7 +1,7 @@
 """Decode a camera raw file linearly: black per CFA channel, white from the file, a saturation mask.
 
 Values are (raw - black_c) / (white - min_c black_c), LibRaw's own scale, so the
-two demosaic modes agree: `half` bins each 2x2 CFA block into one pixel (R,
+two demosaic modes agree (and below-black noise stays negative, unbiased): `half` bins each 2x2 CFA block into one pixel (R,
 mean of the two G, B; no interpolation), `full` is LibRaw's AHD. Images stay in
 sensor orientation (the Orientation tag is ignored): the configuration's camera
 describes the sensor.
@@ -154,12 +154,22 @@ class RawFile:
         clipped = self._saturated if self._saturated is not None else self._clipped_mosaic()
         level_range = self.white_level - float(self.black_levels.min())
         if demosaic == "full":
+            # LibRaw clips values below black to 0, which biases dark, noisy patches upward. A pedestal
+            # added to the mosaic first keeps that noise, and comes off again in float (demosaicing
+            # carries a constant through). It stays under 2% of the range, inside the clip threshold.
+            pedestal = int(min(256, 0.01 * (self.white_level - float(self.black_levels.max()))))
+            mosaic = self.mosaic
+            np.minimum(mosaic, 65535 - pedestal, out=mosaic)
+            mosaic += np.uint16(pedestal)
             try:
                 out = self._raw.postprocess(**LINEAR_POSTPROCESS)
             except rawpy.LibRawError as error:
                 raise RawDecodeError(_describe_libraw_error(error)) from None
+            finally:
+                mosaic -= np.uint16(pedestal)
             rgb = np.empty(out.shape, dtype=np.float32)
             np.multiply(out, np.float32(scale / 65535.0), out=rgb, casting="unsafe")
+            rgb -= np.float32(scale * pedestal / level_range)
             mask = _dilate(clipped, _FULL_CLIP_RADIUS)[: rgb.shape[0], : rgb.shape[1]]
             return LinearImage(rgb=rgb, clipped=mask)
         return self._decode_half(clipped, np.float32(scale / level_range))
@@ -177,7 +187,8 @@ class RawFile:
         for dy in range(2):
             for dx in range(2):
                 colour = int(pattern[dy, dx])
-                plane = np.maximum(blocks[:, dy, :, dx].astype(np.float32) - self.black_levels[colour], 0)
+                # Below-black values are noise around zero: kept, so that dark means stay unbiased.
+                plane = blocks[:, dy, :, dx].astype(np.float32) - self.black_levels[colour]
                 if colour in (1, 3):
                     greens.append(plane)
                 else:

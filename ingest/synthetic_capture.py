@@ -26,12 +26,14 @@ def mosaic_from_linear(
     gain: float = 1.0,
     read_noise_dn: float = 0.0,
     shot_noise: bool = False,
+    electrons_per_dn: float = 1.0,
     rng: np.random.Generator | None = None,
 ) -> np.ndarray:
     """Sample `scene_rgb` (H x W x 3, linear, even sizes) through a CFA into a uint16 mosaic.
 
     `gain` maps scene values to digital numbers above black (include the
     exposure factor in it). Values clip at `white_level`, as a sensor does.
+    Shot noise is Poisson in electrons, `electrons_per_dn` of them per digital number.
     """
     height, width, _ = scene_rgb.shape
     channel = np.tile(cfa_channel_map(cfa_pattern), (height // 2, width // 2))
@@ -39,8 +41,8 @@ def mosaic_from_linear(
     signal = np.take_along_axis(scene_rgb.astype(np.float64), channel[..., None], axis=2)[..., 0] * gain
     if shot_noise or read_noise_dn:
         rng = rng or np.random.default_rng(0)
-        if shot_noise:
-            signal = rng.poisson(np.maximum(signal, 0)).astype(np.float64)
+        if shot_noise:  # Poisson in electrons; a real 14-bit sensor holds about 4 electrons per DN at base ISO
+            signal = rng.poisson(np.maximum(signal, 0) * electrons_per_dn) / electrons_per_dn
         if read_noise_dn:
             signal = signal + rng.normal(0.0, read_noise_dn, signal.shape)
     return np.clip(np.rint(black + signal), 0, white_level).astype(np.uint16)

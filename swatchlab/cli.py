@@ -121,6 +121,46 @@ def _render_stage(workspace: Workspace, session: str, args):
     return EXIT_OK, outcomes_to_dict(session, outcomes)
 
 
+def _calibrate_stage(workspace: Workspace, session: str, args):
+    """(exit status, the JSON report or None); prints the report unless --json. Nothing is stored on failure."""
+    from calib import CalibrationError, ChartNotFound
+    from render_backend.mitsuba_setup import RenderSetupError
+    from swatchlab.calibrate_jobs import CalibrateJobError, calibrate_session
+
+    try:
+        report = calibrate_session(workspace, session, shot=args.shot, spp=args.calibration_spp,
+                                   report_png=args.report)  # fmt: skip
+    except (CalibrateJobError, ChartNotFound, CalibrationError, RenderSetupError) as error:
+        print(f"calibrate: {error}; nothing was stored", file=sys.stderr)
+        return EXIT_SOME_FAILED, None
+    if not args.json:
+        rows = [
+            [str(p["index"]), p["name"], "" if p["delta_e"] is None else f"{p['delta_e']:.2f}",
+             "" if p["delta_e_before"] is None else f"{p['delta_e_before']:.2f}", p["reason"] or ""]
+            for p in report["patches"]
+        ]  # fmt: skip
+        print(_table(rows, ["#", "patch", "ΔE00", "before", "excluded because"]))
+        stats = report["delta_e"]
+        print(f"\n{report['shot']}: ΔE00 mean {stats['mean']:.2f}, median {stats['median']:.2f}, p90 {stats['p90']:.2f},"
+              f" max {stats['max']:.2f} (before: mean {report['delta_e_before']['mean']:.2f}): {report['verdict']}")  # fmt: skip
+        print(f"white residual {report['white_residual']:.2e}; matrix (render = M @ camera):")
+        for matrix_row in report["matrix"]:
+            print("  " + "  ".join(f"{v: .5f}" for v in matrix_row))
+        if report["anchor_warning"]:
+            print(f"warning: {report['anchor_warning']}", file=sys.stderr)
+        if report.get("report_png"):
+            print(f"report: {report['report_png']}")
+    return EXIT_OK, report
+
+
+def cmd_calibrate(args) -> int:
+    with _open_workspace(args) as workspace:
+        status, report = _calibrate_stage(workspace, args.session, args)
+    if args.json and report is not None:
+        print(json.dumps(report, indent=2))
+    return status
+
+
 def cmd_ingest(args) -> int:
     with _open_workspace(args) as workspace:
         status, _, report = _ingest_stage(Path(args.session_dir), workspace, args)
@@ -144,12 +184,18 @@ def cmd_demo(args) -> int:
     stages: dict[str, dict | None] = {}
     where = sys.stderr if args.json else sys.stdout  # with --json, stdout carries the report alone
     with _open_workspace(args) as workspace:
+        if args.report is None:
+            args.report = workspace.root / "demo-calibration.png"
         started = time.perf_counter()
         session_dir = write_demo_session(workspace.root / "demo")
         print(f"[demo] session written to {session_dir} ({time.perf_counter() - started:.1f} s)", file=where)
         started = time.perf_counter()
         status, session, stages["ingest"] = _ingest_stage(session_dir, workspace, args)
         print(f"[demo] ingest: {time.perf_counter() - started:.1f} s", file=where)
+        if status == EXIT_OK:
+            started = time.perf_counter()
+            status, stages["calibrate"] = _calibrate_stage(workspace, session, args)
+            print(f"[demo] calibrate: {time.perf_counter() - started:.1f} s", file=where)
         if status == EXIT_OK:
             started = time.perf_counter()
             status, stages["render"] = _render_stage(workspace, session, args)
@@ -226,7 +272,20 @@ def build_parser() -> argparse.ArgumentParser:
         parents=[common, ingest_options, render_options],
         help="write the built-in demo session and run the pipeline on it",
     )
-    demo.set_defaults(handler=cmd_demo, quality="preview")
+    demo.set_defaults(handler=cmd_demo, quality="preview", shot=None, calibration_spp=32)
+    demo.add_argument(
+        "--report", type=Path, default=None, help="calibration report PNG (default: WORKSPACE/demo-calibration.png)"
+    )
+    calibrate = commands.add_parser(
+        "calibrate", parents=[common], help="solve the colour matrix of a session's chart shot, with a ΔE report"
+    )
+    calibrate.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
+    calibrate.add_argument("--shot", default=None, help="the chart shot's file (default: the session's first)")
+    calibrate.add_argument("--report", type=Path, default=None, help="write the report as a PNG here")
+    calibrate.add_argument("--spp", dest="calibration_spp", type=_positive_int, default=64,
+                           help="samples per pixel of the rendered reference chart")  # fmt: skip
+    calibrate.add_argument("--json", action="store_true", help="print one JSON object instead of the report")
+    calibrate.set_defaults(handler=cmd_calibrate)
     render = commands.add_parser(
         "render", parents=[common, render_options], help="render every sample shot's configuration"
     )

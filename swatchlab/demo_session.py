@@ -1,10 +1,12 @@
 """The built-in demo capture session: a chart shot, a dark frame and sample shots of two materials, as DNGs.
 
-The photographs come from the simple simulated camera of the test fixtures
-(`ingest.synthetic_capture`): a flat ColorChecker (sRGB values of the classic
-chart, linearised) and a shaded plain-weave texture per material, at varied
-ISO / shutter / aperture so that exposure normalisation matters. Later stages
-replace the texture with renders of a more detailed truth model.
+The chart shot is a spectral camera's photograph of the chart in the shot's own
+configuration (`swatchlab.chart_simulation`: measured camera sensitivities,
+the chart's spectra, the light's spectrum); the sample shots are a shaded
+plain-weave texture per material. All go through the simulated sensor of the
+test fixtures (`ingest.synthetic_capture`) at varied ISO / shutter / aperture,
+so that exposure normalisation matters. Later stages replace the texture with
+renders of a more detailed truth model.
 """
 
 from __future__ import annotations
@@ -144,6 +146,8 @@ def _manifest() -> str:
         'role = "chart"',
         "[shots.camera]",
         "fov_deg = 45.0",
+        "[shots.chart]",
+        "rotation_deg = 8.0",
         "",
         "[[shots]]",
         'file = "dark_100_60.dng"',
@@ -167,13 +171,22 @@ def _manifest() -> str:
 
 def write_demo_session(folder: str | Path) -> Path:
     """Write the demo session (deterministic: the same bytes every time) into `folder`."""
+    from ingest.manifest import load_session
+    from swatchlab.chart_simulation import simulate_chart_photo
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    manifest = folder / "session.toml"
+    tmp = manifest.with_suffix(".toml.tmp")
+    tmp.write_text(_manifest())
+    tmp.replace(manifest)
     rng = np.random.default_rng(20261212)
     height, width = RAW_SIZE
+    chart_shot = next(shot for shot in load_session(folder).shots if shot.role == "chart")
+    chart_photo = simulate_chart_photo(chart_shot.configuration, (width, height), spp=32)
     write_dng(
         folder / "chart.dng",
-        _capture(chart_scene(height, width), REFERENCE, rng),
+        _capture(chart_photo, REFERENCE, rng),
         black_levels=BLACK_LEVELS,
         white_level=WHITE_LEVEL,
         exposure=REFERENCE,
@@ -194,8 +207,4 @@ def write_demo_session(folder: str | Path) -> Path:
             white_level=WHITE_LEVEL,
             exposure=exposure,
         )
-    manifest = folder / "session.toml"
-    tmp = manifest.with_suffix(".toml.tmp")
-    tmp.write_text(_manifest())
-    tmp.replace(manifest)
     return folder

@@ -95,4 +95,3 @@ def test_a_clipped_white_is_excluded_and_a_misread_chart_refused(session_folder,
     flipped = type(reversed_order)(quads=reversed_order.quads[::-1].copy(), source="mcc")
     with pytest.raises(ChartNotFound, match="neutral row"):
         verify_chart(sample_patches(image, mask, flipped))
-

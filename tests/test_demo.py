@@ -35,6 +35,10 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(tmp_path):
     assert "[demo] ingest:" in result.stderr and "[demo] render fiber at preview:" in result.stderr
     stages = json.loads(result.stdout)
     assert {shot["status"] for shot in stages["ingest"]["shots"]} == {"ingested"}
+    calibration = stages["calibrate"]
+    assert calibration["white_residual"] <= 1e-9 and calibration["delta_e"]["mean"] <= 1.5
+    assert (workspace / "demo-calibration.png").is_file()
+    assert "[demo] calibrate:" in result.stderr
     renders = stages["render"]["renders"]
     assert len(renders) == 6 and {r["material"] for r in renders} == {"silk", "cotton"}
     assert all(r["spp"] == 16 and r["fibers_kept"] > 0 for r in renders)

@@ -1,0 +1,60 @@
+"""A spectral camera photographing the chart: what the tests and the demo write as chart DNGs.
+
+The shot's reference render gives the geometry (where each patch lands, how
+the point light's irradiance falls across it). Each pixel's camera RGB is then
+the patch's spectrum through a real camera's spectral sensitivities
+(colour-science's measured Nikon 5100 by default) under the light's spectrum,
+scaled by the irradiance the render shows there. A camera is not a colorimeter,
+so a 3x3 matrix cannot map it exactly onto the render: the residual ΔE is real.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from calib.chart_detection import PATCH_NAMES
+from calib.reference_chart import WAVELENGTHS_NM, reference_reflectances, render_reference
+from configuration import Configuration, Spectrum
+from render_backend.chart_scene import HOLDER_REFLECTANCE
+
+
+def light_spectrum(spectrum: Spectrum) -> np.ndarray:
+    """The light's relative spectral power at WAVELENGTHS_NM."""
+    import colour
+
+    if spectrum.kind == "d65":
+        d65 = colour.SDS_ILLUMINANTS["D65"]
+        return np.interp(WAVELENGTHS_NM, d65.wavelengths, d65.values)
+    if spectrum.kind == "blackbody":
+        metres = WAVELENGTHS_NM * 1e-9
+        return 1.0 / (metres**5 * (np.exp(0.014387769 / (metres * spectrum.kelvin)) - 1.0))
+    return np.interp(WAVELENGTHS_NM, spectrum.wavelengths_nm, spectrum.values, left=0.0, right=0.0)
+
+
+def simulate_chart_photo(configuration: Configuration, resolution: tuple[int, int], *,
+                         camera: str = "Nikon 5100 (NPL)", spp: int = 64, seed: int = 0) -> np.ndarray:  # fmt: skip
+    """Linear camera RGB (H x W x 3) of the chart shot; the white patch's green is about 1 at the brightest."""
+    import colour
+    import cv2
+
+    reference = render_reference(configuration, resolution, spp=spp, seed=seed)
+    sensitivities = colour.MSDS_CAMERA_SENSITIVITIES[camera]
+    s_cam = np.column_stack(
+        [np.interp(WAVELENGTHS_NM, sensitivities.wavelengths, sensitivities.values[:, k]) for k in range(3)]
+    )
+    cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"]
+    y_bar = np.interp(WAVELENGTHS_NM, cmfs.wavelengths, cmfs.values[:, 1])
+    power = light_spectrum(configuration.light.spectrum)
+    reflectances = np.vstack([reference_reflectances(configuration.chart.reference),
+                              np.full((1, len(WAVELENGTHS_NM)), HOLDER_REFLECTANCE)])  # fmt: skip
+    camera_rgb = (reflectances * power) @ s_cam  # 25 x 3: the 24 patches, then the holder
+    luminance = (reflectances * power) @ y_bar  # 25
+    width, height = resolution
+    labels = np.full((height, width), len(PATCH_NAMES), dtype=np.int32)
+    for index, quad in enumerate(reference.quads):
+        cv2.fillConvexPoly(labels, np.round(quad * 16).astype(np.int32), index, lineType=cv2.LINE_8, shift=4)
+    rendered_y = reference.image @ np.array([0.2126, 0.7152, 0.0722])
+    irradiance = rendered_y / luminance[labels]
+    photo = irradiance[..., None] * camera_rgb[labels]
+    white = photo[labels == 18]
+    return (photo / max(float(np.percentile(white[:, 1], 99)), 1e-30)).astype(np.float32)

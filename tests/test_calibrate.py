@@ -1,0 +1,108 @@
+"""`swatchlab calibrate` on chart DNGs from a spectral camera simulation: white exact, ΔE small, extremes, refusals."""
+
+import json
+import math
+import sqlite3
+
+import numpy as np
+import pytest
+from conftest import SessionFolder, base_manifest, run_cli
+
+from configuration import Camera, ChartPlacement, Configuration, Light, Spectrum
+from ingest.dng_writer import write_dng
+from ingest.synthetic_capture import mosaic_from_linear
+from swatchlab.chart_simulation import simulate_chart_photo
+from swatchlab.demo_session import weave_scene
+
+RESOLUTION = (1440, 1080)
+CAMERA = {"position": [0.08, -0.3, 0.42], "target": [0.0, 0.0, 0.0], "up": [0.0, 0.0, 1.0], "fov_deg": 45.0}
+LIGHT = {"position": [0.1, -0.2, 0.5], "spectrum": "D65", "intensity_w_sr": 0.3}
+CHART = {"center_m": [0.0, 0.0, 0.0], "rotation_deg": 20.0}
+# Peak of the white patch as a share of the sensor's range: nominal, very dark, near clipping, clipped white.
+EXPOSURES = {"nominal.dng": 0.8, "dark.dng": 0.01, "bright.dng": 0.97, "clipped.dng": 1.3}
+
+
+@pytest.fixture(scope="module")
+def chart_session(tmp_path_factory):
+    root = tmp_path_factory.mktemp("calibrate") / "session"
+    root.mkdir()
+    folder = SessionFolder(root=root, manifest=base_manifest(camera=CAMERA, light=LIGHT, chart=CHART))
+    configuration = Configuration(
+        camera=Camera(tuple(CAMERA["position"]), tuple(CAMERA["target"]), tuple(CAMERA["up"]), CAMERA["fov_deg"]),
+        light=Light(tuple(LIGHT["position"]), Spectrum("d65"), LIGHT["intensity_w_sr"]),
+        chart=ChartPlacement((0.0, 0.0, 0.0), 20.0, (0.2794, 0.2159), "BabelColor Average"),
+    )
+    photo = simulate_chart_photo(configuration, RESOLUTION, spp=32)
+    for index, (file, peak) in enumerate(EXPOSURES.items()):
+        mosaic = mosaic_from_linear(photo, gain=peak * (16383 - 512), read_noise_dn=1.5, shot_noise=True,
+                                    electrons_per_dn=4.0, rng=np.random.default_rng(index))  # fmt: skip
+        write_dng(root / file, mosaic)
+        folder.manifest["shots"].append({"file": file, "role": "chart"})
+    no_chart = weave_scene(RESOLUTION[1], RESOLUTION[0], (0.5, 0.4, 0.3), 0.0)
+    write_dng(root / "nochart.dng", mosaic_from_linear(no_chart, gain=0.5 * (16383 - 512)))
+    folder.manifest["shots"].append({"file": "nochart.dng", "role": "chart"})
+    folder.write()
+    workspace = root.parent / "workspace"
+    assert run_cli("ingest", str(root), "--workspace", str(workspace)).returncode == 0
+    return workspace
+
+
+def calibrate(workspace, shot, *extra):
+    result = run_cli("calibrate", "test-session", "--workspace", str(workspace), "--shot", shot, "--json", "--spp",
+                     "32", *extra)  # fmt: skip
+    return result.returncode, json.loads(result.stdout) if result.returncode == 0 else None, result.stderr
+
+
+def count_calibrations(workspace) -> int:
+    return sqlite3.connect(workspace / "catalog.sqlite").execute("SELECT COUNT(*) FROM calibrations").fetchone()[0]
+
+
+def test_nominal_chart_white_exact_and_small_delta_e(chart_session, tmp_path):
+    report_png = tmp_path / "report.png"
+    code, report, stderr = calibrate(chart_session, "nominal.dng", "--report", str(report_png))
+    assert code == 0, stderr
+    assert set(report) >= {"shot", "matrix", "anchor_index", "white_residual", "delta_e", "patches", "verdict"}
+    assert report["anchor_index"] == 18 and report["anchor_warning"] is None
+    assert report["white_residual"] <= 1e-9
+    assert report["delta_e"]["mean"] <= 1.5 and report["verdict"] in ("very good", "good")
+    assert report["delta_e_before"]["mean"] > 3 * report["delta_e"]["mean"]  # the matrix does the work
+    assert [p["index"] for p in report["patches"]] == list(range(24))
+    assert report["patches"][0]["name"] == "dark skin" and not any(p["excluded"] for p in report["patches"])
+    assert report_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and report_png.stat().st_size > 20_000
+    before = count_calibrations(chart_session)
+    assert calibrate(chart_session, "nominal.dng")[0] == 0
+    assert count_calibrations(chart_session) == before + 1  # a new calibration, never an overwrite
+
+
+def test_dark_and_near_clipping_exposures_solve_like_the_nominal(chart_session):
+    nominal = calibrate(chart_session, "nominal.dng")[1]["delta_e"]["mean"]
+    for shot in ("dark.dng", "bright.dng"):
+        code, report, stderr = calibrate(chart_session, shot)
+        assert code == 0, stderr
+        assert report["white_residual"] <= 1e-9
+        assert abs(report["delta_e"]["mean"] - nominal) <= 0.3, (shot, report["delta_e"]["mean"], nominal)
+
+
+def test_a_clipped_white_falls_back_to_the_next_neutral(chart_session):
+    code, report, stderr = calibrate(chart_session, "clipped.dng")
+    assert code == 0, stderr
+    assert report["anchor_index"] == 19 and "white" in report["anchor_warning"]
+    assert report["patches"][18]["excluded"] and "clipped" in report["patches"][18]["reason"]
+    assert "anchored on neutral 8" in stderr or report["anchor_warning"].endswith("neutral 8")
+    assert report["delta_e"]["mean"] <= 1.5
+
+
+def test_no_chart_is_a_clear_error_and_nothing_is_stored(chart_session):
+    before = count_calibrations(chart_session)
+    code, _, stderr = calibrate(chart_session, "nochart.dng")
+    assert code == 1 and "no ColorChecker found" in stderr and "nothing was stored" in stderr
+    assert count_calibrations(chart_session) == before
+    code, _, stderr = calibrate(chart_session, "missing.dng")
+    assert code == 1 and "no chart shot 'missing.dng'" in stderr
+
+
+def test_verdict_bands():
+    from calib.calibrate import verdict_for
+
+    assert [verdict_for(v) for v in (0.5, 1.2, 2.0, 3.4, 3.5, math.inf)] == [
+        "very good", "very good", "good", "passable", "bad", "bad"]  # fmt: skip
