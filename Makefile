@@ -20,3 +20,4 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/ingest_throughput.py
 	$(VENV)/bin/python benchmarks/fiber_vs_hair.py
+	$(VENV)/bin/python benchmarks/calibration_vs_peers.py

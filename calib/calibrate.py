@@ -17,6 +17,7 @@ from calib.chart_detection import (
     PATCH_NAMES,
     WHITE_INDEX,
     ChartDetection,
+    ChartNotFound,
     PatchSamples,
     detect_chart,
     sample_patches,
@@ -26,6 +27,8 @@ from calib.constrained_solve import CalibrationError, solve_white_constrained, w
 from calib.reference_chart import WAVELENGTHS_NM, reference_reflectances, render_reference
 
 VERDICTS = ((1.2, "very good"), (2.3, "good"), (3.4, "passable"))
+# A 3x3 matrix fits a real chart to a few ΔE00; far beyond, the detection has found something else.
+PLAUSIBLE_MEAN_DELTA_E = 8.0
 
 
 @dataclass(frozen=True)
@@ -157,6 +160,11 @@ def calibrate_chart(image: np.ndarray, clipped: np.ndarray | None, configuration
         for i in range(24)
     ]  # fmt: skip
     stats = _stats(delta_after[valid])
+    if stats["mean"] > PLAUSIBLE_MEAN_DELTA_E:
+        raise ChartNotFound(
+            f"the fit is implausible (mean ΔE00 {stats['mean']:.1f} after the matrix): the detected patches are"
+            " probably not this chart's; give the patch area's corners as chart.corners_px"
+        )
     return CalibrationResult(
         matrix=matrix,
         anchor_index=anchor,

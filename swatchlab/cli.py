@@ -153,28 +153,29 @@ def _calibrate_stage(workspace: Workspace, session: str, args):
     return EXIT_OK, report
 
 
-def cmd_calibrate(args) -> int:
+def _one_stage(args, stage) -> int:
+    """Run one stage on the workspace; with --json, print its report alone on stdout."""
     with _open_workspace(args) as workspace:
-        status, report = _calibrate_stage(workspace, args.session, args)
+        status, report = stage(workspace)
     if args.json and report is not None:
         print(json.dumps(report, indent=2))
     return status
+
+
+def cmd_calibrate(args) -> int:
+    return _one_stage(args, lambda workspace: _calibrate_stage(workspace, args.session, args))
 
 
 def cmd_ingest(args) -> int:
-    with _open_workspace(args) as workspace:
+    def stage(workspace):
         status, _, report = _ingest_stage(Path(args.session_dir), workspace, args)
-    if args.json and report is not None:
-        print(json.dumps(report, indent=2))
-    return status
+        return status, report
+
+    return _one_stage(args, stage)
 
 
 def cmd_render(args) -> int:
-    with _open_workspace(args) as workspace:
-        status, report = _render_stage(workspace, args.session, args)
-    if args.json and report is not None:
-        print(json.dumps(report, indent=2))
-    return status
+    return _one_stage(args, lambda workspace: _render_stage(workspace, args.session, args))
 
 
 def cmd_demo(args) -> int:

@@ -106,3 +106,27 @@ def test_verdict_bands():
 
     assert [verdict_for(v) for v in (0.5, 1.2, 2.0, 3.4, 3.5, math.inf)] == [
         "very good", "very good", "good", "passable", "bad", "bad"]  # fmt: skip
+
+
+def test_a_false_chart_is_refused_not_calibrated(tmp_path):
+    """A target with a grey row in order but other colours (a false positive) must not become a calibration."""
+    import cv2
+
+    from calib import ChartNotFound, quads_from_corners
+    from calib.calibrate import calibrate_chart
+    from swatchlab.demo_session import COLORCHECKER_SRGB8, srgb_to_linear
+
+    width, height = 640, 480
+    corners = [[80, 80], [560, 80], [560, 400], [80, 400]]
+    colours = srgb_to_linear(np.array(COLORCHECKER_SRGB8))
+    colours[:18] = np.random.default_rng(4).permutation(colours[:18])[:, ::-1]  # shuffled and channel-swapped
+    image = np.full((height, width, 3), 0.02, np.float32)
+    for quad, colour in zip(quads_from_corners(corners), colours, strict=True):
+        cv2.fillConvexPoly(image, np.round(quad).astype(np.int32), [float(c) for c in colour])
+    configuration = Configuration(
+        camera=Camera((0.0, -0.001, 0.5), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 40.0),
+        light=Light((0.0, 0.0, 0.6), Spectrum("d65"), 0.3),
+        chart=ChartPlacement((0.0, 0.0, 0.0), 0.0, (0.2794, 0.2159), "BabelColor Average", tuple(map(tuple, corners))),
+    )
+    with pytest.raises(ChartNotFound, match="implausible"):
+        calibrate_chart(image, None, configuration, spp=8)

@@ -1,0 +1,27 @@
+"""The layout's one-way imports: ingest never pulls in Mitsuba; the render stage never the catalogue."""
+
+import subprocess
+import sys
+
+import pytest
+
+
+def modules_after(statement: str) -> set[str]:
+    code = f"import sys; {statement}; print(' '.join(sorted(sys.modules)))"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    return set(result.stdout.split())
+
+
+@pytest.mark.parametrize("package", ["catalog", "configuration", "ingest", "calib", "swatchlab.cli"])
+def test_importing_a_stage_does_not_import_mitsuba(package):
+    loaded = modules_after(f"import {package}")
+    assert not {"mitsuba", "drjit"} & loaded
+
+
+def test_the_render_stage_never_imports_the_catalogue():
+    loaded = modules_after(
+        "import render_backend.render, render_backend.fiber_bcsdf, render_backend.chart_scene, "
+        "render_backend.fabric_geometry, render_backend.rescaling"
+    )
+    assert not {"catalog", "ingest", "calib", "swatchlab"} & {name.split(".")[0] for name in loaded}
