@@ -43,7 +43,7 @@ class RenderSetupError(RuntimeError):
 
 
 def _version(path: str) -> tuple[int, ...]:
-    match = re.search(r"libLLVM[-.]?(\d+)(?:\.(\d+))?", Path(path).name) or re.search(r"llvm-(\d+)", path)
+    match = re.search(r"libLLVM(?:-|\.so\.)(\d+)(?:\.(\d+))?", Path(path).name) or re.search(r"llvm-(\d+)", path)
     return tuple(int(g) for g in match.groups() if g) if match else (0,)
 
 
