@@ -27,12 +27,12 @@ def test_a_bad_library_is_named_with_what_to_install(tmp_path, monkeypatch):
     fake.write_bytes(b"not a shared library")
     assert probe_llvm(str(fake)) is not None  # Dr.Jit cannot run a kernel with it
     monkeypatch.setenv("DRJIT_LIBLLVM_PATH", str(fake))
-    with pytest.raises(RenderSetupError, match="does not work with Dr.Jit.*apt-get install libllvm19"):
+    with pytest.raises(RenderSetupError, match=r"does not work with Dr\.Jit.*apt-get install libllvm19"):
         ensure_llvm()
     monkeypatch.setenv("DRJIT_LIBLLVM_PATH", str(tmp_path / "missing.so"))
     with pytest.raises(RenderSetupError, match="no such file"):
         ensure_llvm()
     monkeypatch.delenv("DRJIT_LIBLLVM_PATH")
     monkeypatch.setattr(mitsuba_setup, "llvm_candidates", lambda: [str(fake)])
-    with pytest.raises(RenderSetupError, match="no libLLVM that Dr.Jit's LLVM backend can use"):
+    with pytest.raises(RenderSetupError, match=r"no libLLVM that Dr\.Jit's LLVM backend can use"):
         ensure_llvm()
