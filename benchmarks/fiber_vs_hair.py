@@ -49,6 +49,42 @@ def timed_render(mi, scene, spp: int, seed: int) -> tuple[np.ndarray, float]:
     return np.array(image), time.perf_counter() - started
 
 
+def register_python_floor(mi) -> str:
+    """A constant Python BSDF: what any Python plugin costs in the megakernel before its own arithmetic."""
+    import drjit as dr
+
+    class ConstantPythonBSDF(mi.BSDF):
+        def __init__(self, props):
+            super().__init__(props)
+            glossy = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.GlossyTransmission | mi.BSDFFlags.FrontSide
+            self.m_components = [glossy, mi.BSDFFlags.Null | mi.BSDFFlags.BackSide]
+            self.m_flags = glossy | mi.BSDFFlags.Null | mi.BSDFFlags.BackSide
+
+        def sample(self, ctx, si, sample1, sample2, active=True):
+            bs = dr.zeros(mi.BSDFSample3f)
+            bs.wo = mi.warp.square_to_uniform_sphere(sample2)
+            bs.pdf = mi.warp.square_to_uniform_sphere_pdf(bs.wo)
+            bs.eta = 1.0
+            bs.sampled_type = mi.UInt32(+mi.BSDFFlags.GlossyReflection)
+            bs.sampled_component = mi.UInt32(0)
+            return bs, mi.Color3f(0.5)
+
+        def eval(self, ctx, si, wo, active=True):
+            return mi.Color3f(0.5 / (4 * dr.pi))
+
+        def pdf(self, ctx, si, wo, active=True):
+            return mi.warp.square_to_uniform_sphere_pdf(wo)
+
+        def eval_pdf(self, ctx, si, wo, active=True):
+            return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
+
+        def traverse(self, callback):
+            pass
+
+    mi.register_bsdf("python_floor", lambda props: ConstantPythonBSDF(props))
+    return "python_floor"
+
+
 def bsdf_call_cost(mi, parameters: dict, repeats: int, n: int = 1_000_000) -> dict[str, float]:
     """Median ns for one sample() plus one eval_pdf() on random incident directions, after a warm-up."""
     import drjit as dr
@@ -99,13 +135,19 @@ def main() -> None:
     scenes: dict[tuple[str, int], object] = {}
     with tempfile.TemporaryDirectory() as folder:
         ours = fiber_shapes(mi, fibers, parameters, Path(folder))
-        hair = {"fabric": {**ours["fabric"], "bsdf": {"type": "hair"}}}
+        others = {
+            "hair": {"type": "hair"},
+            "python floor": {"type": register_python_floor(mi)},
+            "diffuse (C++)": {"type": "diffuse"},
+        }
+        variants = {"fiber_bcsdf": ours, **{k: {"fabric": {**ours["fabric"], "bsdf": v}} for k, v in others.items()}}
         # Depth 2 is direct light only: every sample makes the same BSDF calls whatever the albedo.
         # At depth 12 the models' albedos decide how long paths live, not what a BSDF call costs.
         for depth in (2, quality.max_depth):
             depth_quality = replace(quality, max_depth=depth)
-            for name, shapes in (("fiber_bcsdf", ours), ("hair", hair)):
-                scenes[name, depth] = build_scene(mi, configuration, shapes, RESOLUTION, depth_quality, args.spp)
+            for name, shapes in variants.items():
+                if depth == 2 or name in ("fiber_bcsdf", "hair"):
+                    scenes[name, depth] = build_scene(mi, configuration, shapes, RESOLUTION, depth_quality, args.spp)
     for scene in scenes.values():
         timed_render(mi, scene, args.spp, seed=0)  # warm-up: compiles the kernels
     times: dict[tuple[str, int], list[float]] = {key: [] for key in scenes}
@@ -127,6 +169,13 @@ def main() -> None:
     print(
         f"\nfiber_bcsdf / hair at equal work (depth 2) = "
         f"{per_sample['fiber_bcsdf', 2] / per_sample['hair', 2]:.2f} (goal <= 1.0)"
+    )
+    floor, diffuse = per_sample["python floor", 2], per_sample["diffuse (C++)", 2]
+    print(
+        f"a constant Python BSDF costs {floor:.0f} ns / sample against C++ diffuse's {diffuse:.0f}: "
+        f"{floor - diffuse:.0f} ns is any Python plugin's dispatch. Above those floors the fiber model's "
+        f"two lobes cost {per_sample['fiber_bcsdf', 2] - floor:.0f} ns, hair's three "
+        f"{per_sample['hair', 2] - diffuse:.0f} ns."
     )
     scenes = {"fiber_bcsdf": scenes["fiber_bcsdf", quality.max_depth]}
 
