@@ -69,6 +69,7 @@ def register(mi) -> str:
             self.c_r, self.c_tt = values["c_r"], values["c_tt"]
             self.beta_r_deg, self.beta_tt_deg = values["beta_r_deg"], values["beta_tt_deg"]
             self.gamma_tt_deg = values["gamma_tt_deg"]
+            self._make_opaque()
             glossy = (
                 mi.BSDFFlags.GlossyReflection
                 | mi.BSDFFlags.GlossyTransmission
@@ -194,8 +195,13 @@ def register(mi) -> str:
             callback.put("beta_tt_deg", self.beta_tt_deg, differentiable)
             callback.put("gamma_tt_deg", self.gamma_tt_deg, differentiable)
 
+        def _make_opaque(self):
+            # Parameters live in memory, not as literals in the kernel: a new value (another material,
+            # a fit's next step) then reuses the compiled kernel instead of compiling a new one.
+            dr.make_opaque(self.c_r, self.beta_r_deg, self.c_tt, self.beta_tt_deg, self.gamma_tt_deg)
+
         def parameters_changed(self, keys):
-            pass
+            self._make_opaque()
 
         def to_string(self):
             return (
