@@ -204,11 +204,13 @@ def render(
     spp: int | None = None,
     geometry_seed: int = 0,
     cull: bool = True,
+    scenes: dict | None = None,
 ) -> RenderResult:
     """Render `configuration` with `model` ('fiber'), fiber `parameters` (manifest names), at `resolution`
     (width, height). `fabric` is a preset name (str) or a traced-fiber file (Path). `seed` drives the
     Monte Carlo samples, `geometry_seed` the procedural fabric (one fabric, whatever is rendered of it).
-    `cull=False` builds the whole sample (for checking that culling changes nothing visible)."""
+    `cull=False` builds the whole sample (for checking that culling changes nothing visible). `scenes`, a
+    dict the caller keeps across calls, lets shots that differ only in their light share one built scene."""
     from render_backend.mitsuba_setup import load_mitsuba
 
     if model not in MODELS:
@@ -223,10 +225,23 @@ def render(
     import drjit as dr
 
     started = time.perf_counter()
-    fibers = sample_fibers(configuration, fabric, resolution, quality, seed=geometry_seed, cull=cull)
-    with tempfile.TemporaryDirectory(prefix="swatchlab-scene-") as folder:
-        shapes = MODELS[model](mi, fibers, parameters, Path(folder))
-        scene = build_scene(mi, configuration, shapes, resolution, quality, spp // 2)
+    # Shots that share camera, sample, fabric and model differ only in their light: one scene serves them.
+    key = (model, str(fabric), repr(sorted(parameters.items())), resolution, quality, spp // 2,
+           configuration.camera, configuration.sample, geometry_seed, cull, mi.variant())  # fmt: skip
+    if scenes is not None and key in scenes:
+        scene, fibers = scenes[key]
+        light = configuration.light
+        values = mi.traverse(scene)
+        values["light.position"] = mi.Point3f(light.position)
+        values["light.intensity.value"] = mi.Color3f([v * light.intensity_w_sr for v in light_rgb(light.spectrum)])
+        values.update()
+    else:
+        fibers = sample_fibers(configuration, fabric, resolution, quality, seed=geometry_seed, cull=cull)
+        with tempfile.TemporaryDirectory(prefix="swatchlab-scene-") as folder:
+            shapes = MODELS[model](mi, fibers, parameters, Path(folder))
+            scene = build_scene(mi, configuration, shapes, resolution, quality, spp // 2)
+        if scenes is not None:
+            scenes[key] = (scene, fibers)
     halves = []
     for half in range(2):
         image = mi.render(scene, seed=2 * seed + half, spp=spp // 2)

@@ -78,6 +78,7 @@ def render_session(
     if not shots:
         raise RenderJobError(f"session {session_name!r} has no ingested sample shots to render")
     outcomes = []
+    scenes: dict = {}  # shots under one camera share their fibers and scene; only the light moves
     for row in shots:
         spec = session.materials[row["material"]]
         parameters = material_parameters(spec)
@@ -91,6 +92,7 @@ def render_session(
             fabric=fabric_of(spec, session.root),
             seed=seed,
             spp=spp,
+            scenes=scenes,
         )
         sha, size = workspace.objects.put({"RGB": result.image})
         workspace.add_render(

@@ -99,3 +99,17 @@ def test_light_spectra_become_render_rgb():
         assert 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2] == pytest.approx(1.0)
     flat = light_rgb(Spectrum("tabulated", wavelengths_nm=(380.0, 780.0), values=(1.0, 1.0)))
     assert flat[0] > 0 and flat[2] > 0
+
+
+def test_shots_that_differ_in_their_light_share_one_scene_and_render_the_same():
+    from dataclasses import replace
+
+    params = PRESETS["cotton"].parameters
+    moved = replace(NARROW, light=replace(NARROW.light, position=(-0.04, 0.03, 0.08), intensity_w_sr=0.05))
+    scenes: dict = {}
+    shared = [render(c, "fiber", params, "preview", resolution=RESOLUTION, fabric="cotton", seed=3, spp=8, scenes=scenes)
+              for c in (NARROW, moved)]  # fmt: skip
+    assert len(scenes) == 1
+    alone = render(moved, "fiber", params, "preview", resolution=RESOLUTION, fabric="cotton", seed=3, spp=8)
+    np.testing.assert_allclose(shared[1].image, alone.image, rtol=1e-5, atol=1e-7)
+    assert not np.allclose(shared[0].image, shared[1].image)
