@@ -300,11 +300,6 @@ class Workspace:
             )
             return cursor.lastrowid
 
-    def renders_of_shot(self, shot_id: int, model: str | None = None) -> list[sqlite3.Row]:
-        """A shot's renders, oldest first (optionally of one model)."""
-        query = "SELECT * FROM renders WHERE shot_id = ?" + (" AND model = ?" if model else "") + " ORDER BY id"
-        return self.db.execute(query, (shot_id, model) if model else (shot_id,)).fetchall()
-
     # -- calibrations ----------------------------------------------------------------
 
     def add_calibration(self, *, shot_id: int, image_id: int, report: dict, spp: int, seconds: float) -> int:

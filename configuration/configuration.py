@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 Vec3 = tuple[float, float, float]
 
 
@@ -21,6 +23,14 @@ class Camera:
     target: Vec3
     up: Vec3
     fov_deg: float
+
+    def basis(self):
+        """(position, forward, right, up) as numpy vectors: the camera's orthonormal frame, right = forward x up."""
+        position, target, up = (np.asarray(v, float) for v in (self.position, self.target, self.up))
+        forward = (target - position) / np.linalg.norm(target - position)
+        right = np.cross(forward, up)
+        right /= np.linalg.norm(right)
+        return position, forward, right, np.cross(right, forward)
 
     @staticmethod
     def fov_from_focal_length(focal_length_mm: float, sensor_width_mm: float) -> float:

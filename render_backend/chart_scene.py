@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from configuration import Configuration, Spectrum
+from render_backend.light_spectrum import VISIBLE_NM, spectral_power
 
 # The patch area's share of the chart and each patch's margin (of the pitch), as on the classic chart.
 PATCH_AREA = (0.93, 0.91)
@@ -34,18 +35,9 @@ class ChartRender:
     variant: str
 
 
-def _camera_basis(configuration: Configuration):
-    camera = configuration.camera
-    position, target, up = (np.asarray(v, float) for v in (camera.position, camera.target, camera.up))
-    forward = (target - position) / np.linalg.norm(target - position)
-    right = np.cross(forward, up)
-    right /= np.linalg.norm(right)
-    return position, forward, right, np.cross(right, forward)
-
-
 def project_points(configuration: Configuration, resolution: tuple[int, int], points: np.ndarray) -> np.ndarray:
     """World points (N x 3) to pixel coordinates (N x 2; x right, y down, pixel centres at +0.5)."""
-    position, forward, right, up = _camera_basis(configuration)
+    position, forward, right, up = configuration.camera.basis()
     width, height = resolution
     tan_half = math.tan(math.radians(configuration.camera.fov_deg) / 2)
     relative = np.asarray(points, float) - position
@@ -78,14 +70,10 @@ def _spectrum_dict(mi, spectrum: Spectrum, scale: float) -> dict:
     (so intensity_w_sr means the same for every spectrum, as in the RGB renders)."""
     if spectrum.kind == "d65":
         return {"type": "d65", "scale": scale}
-    wavelengths = np.arange(360.0, 831.0, 5.0)
-    if spectrum.kind == "blackbody":
-        metres = wavelengths * 1e-9
-        values = 1.0 / (metres**5 * (np.exp(0.014387769 / (metres * spectrum.kelvin)) - 1.0))
-    else:
-        values = np.interp(wavelengths, spectrum.wavelengths_nm, spectrum.values, left=0.0, right=0.0)
+    wavelengths = VISIBLE_NM
+    values = spectral_power(mi, spectrum, wavelengths)
     y_bar = np.array(mi.cie1931_y(mi.Float(wavelengths)))
-    d65 = np.array(mi.cie_d65(mi.Float(wavelengths)))
+    d65 = spectral_power(mi, Spectrum("d65"), wavelengths)
     luminance = float(values @ y_bar)
     if luminance <= 0:
         raise ValueError("the light's spectrum has no visible power (its luminance is 0)")

@@ -20,6 +20,7 @@ import numpy as np
 from configuration import Configuration, Spectrum
 from render_backend.fabric_geometry import Fibers, Region, generate_fabric, load_fibers
 from render_backend.fabric_presets import preset
+from render_backend.light_spectrum import VISIBLE_NM, spectral_power
 
 
 @dataclass(frozen=True)
@@ -69,11 +70,7 @@ def quality_preset(name: str) -> Quality:
 def _camera_rays(configuration: Configuration, resolution: tuple[int, int], samples: int = 9):
     """World-space rays through a grid of points spanning the image (corners and edges included)."""
     camera = configuration.camera
-    position, target, up = (np.asarray(v, float) for v in (camera.position, camera.target, camera.up))
-    forward = (target - position) / np.linalg.norm(target - position)
-    right = np.cross(forward, up)
-    right /= np.linalg.norm(right)
-    true_up = np.cross(right, forward)
+    position, forward, right, true_up = camera.basis()
     width, height = resolution
     half_w = math.tan(math.radians(camera.fov_deg) / 2)
     half_h = half_w * height / width
@@ -105,19 +102,12 @@ def light_rgb(spectrum: Spectrum) -> tuple[float, float, float]:
     from render_backend.mitsuba_setup import load_mitsuba
 
     mi = load_mitsuba()
-
     if spectrum.kind == "d65":
         return (1.0, 1.0, 1.0)
-    if spectrum.kind == "blackbody":
-        wavelengths = np.arange(360.0, 831.0, 5.0)
-        metres = wavelengths * 1e-9
-        values = 1.0 / (metres**5 * (np.exp(0.014387769 / (metres * spectrum.kelvin)) - 1.0))
-    else:
-        wavelengths, values = np.asarray(spectrum.wavelengths_nm), np.asarray(spectrum.values)
-    rgb = np.array(mi.spectrum_list_to_srgb(list(wavelengths), list(values), bounded=False))
-    d65_wavelengths = np.arange(360.0, 831.0, 5.0)
-    d65_values = np.array(mi.cie_d65(mi.Float(d65_wavelengths)))
-    d65 = np.array(mi.spectrum_list_to_srgb(list(d65_wavelengths), list(d65_values), bounded=False))
+    values = spectral_power(mi, spectrum, VISIBLE_NM)
+    rgb = np.array(mi.spectrum_list_to_srgb(list(VISIBLE_NM), list(values), bounded=False))
+    d65_values = spectral_power(mi, Spectrum("d65"), VISIBLE_NM)
+    d65 = np.array(mi.spectrum_list_to_srgb(list(VISIBLE_NM), list(d65_values), bounded=False))
     rgb = rgb / d65
     luminance = 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
     return tuple(float(v) for v in rgb / luminance)

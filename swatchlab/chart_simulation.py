@@ -14,21 +14,10 @@ import numpy as np
 
 from calib.chart_detection import PATCH_NAMES
 from calib.reference_chart import WAVELENGTHS_NM, reference_reflectances, render_reference
-from configuration import Configuration, Spectrum
+from configuration import Configuration
 from render_backend.chart_scene import HOLDER_REFLECTANCE
-
-
-def light_spectrum(spectrum: Spectrum) -> np.ndarray:
-    """The light's relative spectral power at WAVELENGTHS_NM."""
-    import colour
-
-    if spectrum.kind == "d65":
-        d65 = colour.SDS_ILLUMINANTS["D65"]
-        return np.interp(WAVELENGTHS_NM, d65.wavelengths, d65.values)
-    if spectrum.kind == "blackbody":
-        metres = WAVELENGTHS_NM * 1e-9
-        return 1.0 / (metres**5 * (np.exp(0.014387769 / (metres * spectrum.kelvin)) - 1.0))
-    return np.interp(WAVELENGTHS_NM, spectrum.wavelengths_nm, spectrum.values, left=0.0, right=0.0)
+from render_backend.light_spectrum import spectral_power
+from render_backend.mitsuba_setup import load_mitsuba
 
 
 def simulate_chart_photo(configuration: Configuration, resolution: tuple[int, int], *,
@@ -44,7 +33,7 @@ def simulate_chart_photo(configuration: Configuration, resolution: tuple[int, in
     )
     cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"]
     y_bar = np.interp(WAVELENGTHS_NM, cmfs.wavelengths, cmfs.values[:, 1])
-    power = light_spectrum(configuration.light.spectrum)
+    power = spectral_power(load_mitsuba(spectral=True), configuration.light.spectrum, WAVELENGTHS_NM)
     reflectances = np.vstack([reference_reflectances(configuration.chart.reference),
                               np.full((1, len(WAVELENGTHS_NM)), HOLDER_REFLECTANCE)])  # fmt: skip
     camera_rgb = (reflectances * power) @ s_cam  # 25 x 3: the 24 patches, then the holder

@@ -72,6 +72,13 @@ def test_nominal_chart_white_exact_and_small_delta_e(chart_session, tmp_path):
     before = count_calibrations(chart_session)
     assert calibrate(chart_session, "nominal.dng")[0] == 0
     assert count_calibrations(chart_session) == before + 1  # a new calibration, never an overwrite
+    from catalog import Workspace
+
+    with Workspace(chart_session) as workspace:
+        latest = workspace.latest_calibration("test-session")
+        assert latest["id"] == workspace.db.execute("SELECT MAX(id) FROM calibrations").fetchone()[0]
+        assert json.loads(latest["matrix"]) == json.loads(latest["report"])["matrix"]
+        assert workspace.latest_calibration("no-such-session") is None
 
 
 def test_dark_and_near_clipping_exposures_solve_like_the_nominal(chart_session):
@@ -111,10 +118,10 @@ def test_verdict_bands():
 def test_a_false_chart_is_refused_not_calibrated(tmp_path):
     """A target with a grey row in order but other colours (a false positive) must not become a calibration."""
     import cv2
+    from chart_fixtures import COLORCHECKER_SRGB8, srgb_to_linear
 
     from calib import ChartNotFound, quads_from_corners
     from calib.calibrate import calibrate_chart
-    from swatchlab.demo_session import COLORCHECKER_SRGB8, srgb_to_linear
 
     width, height = 640, 480
     corners = [[80, 80], [560, 80], [560, 400], [80, 400]]

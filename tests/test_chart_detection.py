@@ -3,6 +3,7 @@
 import cv2
 import numpy as np
 import pytest
+from chart_fixtures import COLORCHECKER_SRGB8, chart_scene, srgb_to_linear
 from conftest import capture
 
 from calib import (
@@ -15,7 +16,7 @@ from calib import (
 )
 from catalog import Workspace
 from ingest import ingest_session, load_session
-from swatchlab.demo_session import COLORCHECKER_SRGB8, chart_scene, srgb_to_linear, weave_scene
+from swatchlab.demo_session import weave_scene
 
 TRUTH = srgb_to_linear(np.array(COLORCHECKER_SRGB8))
 H, W = 480, 640
