@@ -29,7 +29,9 @@ def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray], *, compr
         if not array.flags.c_contiguous:
             raise ValueError(f"EXR channel {name!r}: expected a C-contiguous array")
     header = {"compression": COMPRESSIONS[compression], "type": OpenEXR.scanlineimage}
-    with OpenEXR.File(header, channels) as handle:
+    # OpenEXR.File replaces the values of the dict it is given with Channel
+    # objects; a copy keeps the caller's arrays (which another thread may be hashing).
+    with OpenEXR.File(header, dict(channels)) as handle:
         handle.write(os.fspath(path))
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from catalog import ObjectStore, Workspace, content_sha256, read_exr
+from catalog.exr_io import write_exr
 from catalog.schema import SCHEMA_VERSION
 from catalog.workspace import ImageRecord
 
@@ -81,6 +82,14 @@ def test_exr_compressions_are_lossless_for_float32(tmp_path, compression):
     rgb = np.random.default_rng(1).random((16, 16, 3), dtype=np.float32)
     sha, _ = store.put({"RGB": rgb}, compression=compression)
     np.testing.assert_array_equal(read_exr(store.path(sha))["RGB"], rgb)
+
+
+def test_writing_leaves_the_callers_channels_untouched(tmp_path):
+    """OpenEXR.File swaps a dict's arrays for Channel objects; the store hashes the caller's dict meanwhile."""
+    rgb = np.ones((8, 8, 3), dtype=np.float32)
+    channels = {"RGB": rgb}
+    write_exr(tmp_path / "a.exr", channels, compression="zips")
+    assert channels["RGB"] is rgb
 
 
 def test_rejects_bad_object_ids_and_bad_channels(tmp_path):
