@@ -99,6 +99,39 @@ MIGRATIONS: tuple[str, ...] = (
     );
     CREATE INDEX calibrations_by_shot ON calibrations(shot_id);
     """,
+    # 3 -> 4: fits of a material's fiber parameters, their per-shot evaluations, and renders made from a fit.
+    """
+    CREATE TABLE fits (
+        id              INTEGER PRIMARY KEY,
+        session_id      INTEGER NOT NULL REFERENCES sessions(id),
+        material        TEXT NOT NULL,
+        model           TEXT NOT NULL,
+        calibration_id  INTEGER REFERENCES calibrations(id),
+        parameters      TEXT NOT NULL,
+        initial         TEXT NOT NULL,
+        settings        TEXT NOT NULL,
+        history         TEXT NOT NULL,
+        loss            REAL NOT NULL,
+        iterations      INTEGER NOT NULL,
+        seconds         REAL NOT NULL,
+        variant         TEXT NOT NULL,
+        plot            TEXT,
+        created_at      TEXT NOT NULL
+    );
+    CREATE INDEX fits_by_material ON fits(session_id, material);
+    ALTER TABLE renders ADD COLUMN fit_id INTEGER REFERENCES fits(id);
+    CREATE TABLE fit_evaluations (
+        id          INTEGER PRIMARY KEY,
+        fit_id      INTEGER NOT NULL REFERENCES fits(id),
+        shot_id     INTEGER NOT NULL REFERENCES shots(id),
+        render_id   INTEGER NOT NULL REFERENCES renders(id),
+        split       TEXT NOT NULL CHECK (split IN ('fit', 'holdout')),
+        loss        REAL NOT NULL,
+        rmse        REAL NOT NULL,
+        pixels      INTEGER NOT NULL
+    );
+    CREATE INDEX fit_evaluations_by_fit ON fit_evaluations(fit_id);
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)

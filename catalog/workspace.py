@@ -73,6 +73,37 @@ class RenderRecord:
     variant: str
     object_sha256: str
     object_bytes: int
+    fit_id: int | None = None  # the fit whose parameters it rendered, if any
+
+
+@dataclass(frozen=True)
+class FitRecord:
+    """A fit of one material's parameters, as it crosses into the catalogue."""
+
+    session: str
+    material: str
+    model: str
+    calibration_id: int | None
+    parameters: dict
+    initial: dict
+    settings: dict
+    history: dict  # losses and parameter trajectories per iteration
+    loss: float
+    iterations: int
+    seconds: float
+    variant: str
+    plot: str | None
+
+
+@dataclass(frozen=True)
+class EvaluationRecord:
+    """A fit's render of one shot and its error against the calibrated photograph."""
+
+    render: RenderRecord
+    split: str
+    loss: float
+    rmse: float
+    pixels: int
 
 
 @dataclass
@@ -268,37 +299,41 @@ class Workspace:
 
     def add_render(self, record: RenderRecord) -> int:
         """Insert a render; its image object must already be in the store."""
+        with self._transaction():
+            return self._insert_render(record)
+
+    def _insert_render(self, record: RenderRecord, fit_id: int | None = None) -> int:
         if not self.objects.exists(record.object_sha256):
             raise RuntimeError(f"object {record.object_sha256} is not in the store; refusing to catalogue it")
-        with self._transaction():
-            self.db.execute(
-                "INSERT OR IGNORE INTO objects(sha256, bytes, created_at) VALUES (?, ?, ?)",
-                (record.object_sha256, record.object_bytes, utc_now()),
-            )
-            cursor = self.db.execute(
-                "INSERT INTO renders(shot_id, image_id, model, parameters, quality, spp, seed, width, height, seconds,"
-                " noise, fibers_kept, control_points, variant, object_sha256, created_at)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (
-                    record.shot_id,
-                    record.image_id,
-                    record.model,
-                    json.dumps(record.parameters, sort_keys=True),
-                    record.quality,
-                    record.spp,
-                    record.seed,
-                    record.width,
-                    record.height,
-                    record.seconds,
-                    record.noise,
-                    record.fibers_kept,
-                    record.control_points,
-                    record.variant,
-                    record.object_sha256,
-                    utc_now(),
-                ),
-            )
-            return cursor.lastrowid
+        self.db.execute(
+            "INSERT OR IGNORE INTO objects(sha256, bytes, created_at) VALUES (?, ?, ?)",
+            (record.object_sha256, record.object_bytes, utc_now()),
+        )
+        cursor = self.db.execute(
+            "INSERT INTO renders(shot_id, image_id, model, parameters, quality, spp, seed, width, height, seconds,"
+            " noise, fibers_kept, control_points, variant, object_sha256, created_at, fit_id)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (
+                record.shot_id,
+                record.image_id,
+                record.model,
+                json.dumps(record.parameters, sort_keys=True),
+                record.quality,
+                record.spp,
+                record.seed,
+                record.width,
+                record.height,
+                record.seconds,
+                record.noise,
+                record.fibers_kept,
+                record.control_points,
+                record.variant,
+                record.object_sha256,
+                utc_now(),
+                record.fit_id if fit_id is None else fit_id,
+            ),
+        )
+        return cursor.lastrowid
 
     # -- calibrations ----------------------------------------------------------------
 
@@ -332,6 +367,62 @@ class Workspace:
             " WHERE sessions.name = ? ORDER BY calibrations.id DESC LIMIT 1",
             (session_name,),
         ).fetchone()
+
+    # -- fits ------------------------------------------------------------------------
+
+    def add_fit(self, record: FitRecord, evaluations: list[EvaluationRecord]) -> int:
+        """Store a fit with its evaluation renders, all in one transaction: a fit is never half-stored."""
+        with self._transaction():
+            session = self.db.execute("SELECT id FROM sessions WHERE name = ?", (record.session,)).fetchone()
+            if session is None:
+                raise RuntimeError(f"no session {record.session!r} in the catalogue")
+            fit_id = self.db.execute(
+                "INSERT INTO fits(session_id, material, model, calibration_id, parameters, initial, settings,"
+                " history, loss, iterations, seconds, variant, plot, created_at)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    session["id"],
+                    record.material,
+                    record.model,
+                    record.calibration_id,
+                    json.dumps(record.parameters, sort_keys=True),
+                    json.dumps(record.initial, sort_keys=True),
+                    json.dumps(record.settings, sort_keys=True),
+                    json.dumps(record.history),
+                    record.loss,
+                    record.iterations,
+                    record.seconds,
+                    record.variant,
+                    record.plot,
+                    utc_now(),
+                ),
+            ).lastrowid
+            for evaluation in evaluations:
+                render_id = self._insert_render(evaluation.render, fit_id=fit_id)
+                self.db.execute(
+                    "INSERT INTO fit_evaluations(fit_id, shot_id, render_id, split, loss, rmse, pixels)"
+                    " VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    (fit_id, evaluation.render.shot_id, render_id, evaluation.split, evaluation.loss,
+                     evaluation.rmse, evaluation.pixels),
+                )  # fmt: skip
+            return fit_id
+
+    def latest_fit(self, session_name: str, material: str) -> sqlite3.Row | None:
+        """The newest fit of `material` in the session, or None."""
+        return self.db.execute(
+            "SELECT fits.* FROM fits JOIN sessions ON fits.session_id = sessions.id"
+            " WHERE sessions.name = ? AND fits.material = ? ORDER BY fits.id DESC LIMIT 1",
+            (session_name, material),
+        ).fetchone()
+
+    def fit_evaluations(self, fit_id: int) -> list[sqlite3.Row]:
+        """A fit's per-shot evaluations (with the shot's file), fit shots first."""
+        return self.db.execute(
+            "SELECT fit_evaluations.*, shots.file, renders.object_sha256 FROM fit_evaluations"
+            " JOIN shots ON fit_evaluations.shot_id = shots.id JOIN renders ON fit_evaluations.render_id = renders.id"
+            " WHERE fit_id = ? ORDER BY fit_evaluations.split, shots.shot_index",
+            (fit_id,),
+        ).fetchall()
 
     # -- integrity -------------------------------------------------------------------
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from configuration import Configuration, Spectrum
+from configuration import Configuration, Light, Spectrum
 from render_backend.fabric_geometry import Fibers, Region, generate_fabric, load_fibers
 from render_backend.fabric_presets import preset
 from render_backend.light_spectrum import VISIBLE_NM, spectral_power
@@ -58,6 +58,17 @@ class RenderResult:
     fibers_kept: int
     control_points: int  # the scene's size: total fiber length over the control-point spacing
     variant: str
+    halves: tuple[np.ndarray, np.ndarray] | None = None  # the two independent half-sample renders
+
+    def squared_error(self, reference: np.ndarray, usable: np.ndarray) -> float:
+        """Mean over the usable pixels and channels of (h1 - T)(h2 - T): the squared error of the
+        *expected* render against `reference`, without the render's own noise (which a plain
+        (image - T)^2 adds). It can dip below zero by noise when the render is near exact."""
+        first, second = self.halves
+        weight = usable.astype(np.float64)[..., None]
+        pixels = float(usable.sum())
+        product = (first.astype(np.float64) - reference) * (second.astype(np.float64) - reference)
+        return float((weight * product).sum() / (3 * pixels)) if pixels else float("nan")
 
 
 def quality_preset(name: str) -> Quality:
@@ -97,6 +108,29 @@ def visible_region(configuration: Configuration, resolution: tuple[int, int]) ->
     return seen.intersection(whole)
 
 
+def sample_region_mask(configuration: Configuration, resolution: tuple[int, int]) -> np.ndarray:
+    """H x W booleans: the pixels whose centre ray meets the sample rectangle (the region a fit and a
+    comparison use). Row 0 is the image's top, as in Mitsuba's film."""
+    camera, sample = configuration.camera, configuration.sample
+    width, height = resolution
+    position, forward, right, true_up = camera.basis()
+    half_w = math.tan(math.radians(camera.fov_deg) / 2)
+    half_h = half_w * height / width
+    u = (np.arange(width) + 0.5) / width * 2 - 1
+    v = 1 - (np.arange(height) + 0.5) / height * 2
+    uu, vv = np.meshgrid(u, v)
+    directions = forward + (uu[..., None] * half_w) * right + (vv[..., None] * half_h) * true_up
+    dz = directions[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(np.abs(dz) > 1e-12, -position[2] / dz, -1.0)
+    hits = position[:2] + t[..., None] * directions[..., :2]
+    angle = -math.radians(sample.rotation_deg)
+    c, s = math.cos(angle), math.sin(angle)
+    x, y = c * hits[..., 0] - s * hits[..., 1], s * hits[..., 0] + c * hits[..., 1]
+    inside = (np.abs(x) <= sample.size_m[0] / 2) & (np.abs(y) <= sample.size_m[1] / 2)
+    return inside & (t > 0)
+
+
 def light_rgb(spectrum: Spectrum) -> tuple[float, float, float]:
     """A light spectrum as linear Rec.709 RGB, scaled so that D65 is (1, 1, 1)."""
     from render_backend.mitsuba_setup import load_mitsuba
@@ -111,6 +145,19 @@ def light_rgb(spectrum: Spectrum) -> tuple[float, float, float]:
     rgb = rgb / d65
     luminance = 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
     return tuple(float(v) for v in rgb / luminance)
+
+
+def light_intensity(light: Light) -> list[float]:
+    """The point light's RGB intensity (W/sr per channel, D65 = equal)."""
+    return [v * light.intensity_w_sr for v in light_rgb(light.spectrum)]
+
+
+def move_light(mi, scene, light: Light) -> None:
+    """Put a built scene's point light where (and as bright as) `light` says; the kernels stay compiled."""
+    values = mi.traverse(scene)
+    values["light.position"] = mi.Point3f(light.position)
+    values["light.intensity.value"] = mi.Color3f(light_intensity(light))
+    values.update()
 
 
 def sample_fibers(
@@ -155,13 +202,21 @@ MODELS: dict[str, Callable] = {"fiber": fiber_shapes}
 
 
 def build_scene(
-    mi, configuration: Configuration, shapes: dict, resolution: tuple[int, int], quality: Quality, spp: int
+    mi,
+    configuration: Configuration,
+    shapes: dict,
+    resolution: tuple[int, int],
+    quality: Quality,
+    spp: int,
+    *,
+    integrator: str = "path",
 ):
+    """The Mitsuba scene of a configuration: its camera, its point light, `shapes`. A fit passes
+    `integrator="prb"` (path replay backpropagation: the same estimator, with gradients)."""
     camera, light = configuration.camera, configuration.light
-    intensity = [v * light.intensity_w_sr for v in light_rgb(light.spectrum)]
     scene = {
         "type": "scene",
-        "integrator": {"type": "path", "max_depth": quality.max_depth},
+        "integrator": {"type": integrator, "max_depth": quality.max_depth},
         "sensor": {
             "type": "perspective",
             "fov": camera.fov_deg,
@@ -176,7 +231,11 @@ def build_scene(
             },
             "sampler": {"type": "independent", "sample_count": spp},
         },
-        "light": {"type": "point", "position": list(light.position), "intensity": {"type": "rgb", "value": intensity}},
+        "light": {
+            "type": "point",
+            "position": list(light.position),
+            "intensity": {"type": "rgb", "value": light_intensity(light)},
+        },
         **shapes,
     }
     return mi.load_dict(scene)
@@ -220,11 +279,7 @@ def render(
            configuration.camera, configuration.sample, geometry_seed, cull, mi.variant())  # fmt: skip
     if scenes is not None and key in scenes:
         scene, fibers = scenes[key]
-        light = configuration.light
-        values = mi.traverse(scene)
-        values["light.position"] = mi.Point3f(light.position)
-        values["light.intensity.value"] = mi.Color3f([v * light.intensity_w_sr for v in light_rgb(light.spectrum)])
-        values.update()
+        move_light(mi, scene, configuration.light)
     else:
         fibers = sample_fibers(configuration, fabric, resolution, quality, seed=geometry_seed, cull=cull)
         with tempfile.TemporaryDirectory(prefix="swatchlab-scene-") as folder:
@@ -254,4 +309,5 @@ def render(
         fibers_kept=fibers.count,
         control_points=len(fibers.points),
         variant=mi.variant(),
+        halves=(halves[0], halves[1]),
     )

@@ -153,6 +153,49 @@ def _calibrate_stage(workspace: Workspace, session: str, args):
     return EXIT_OK, report
 
 
+def _fit_stage(workspace: Workspace, session: str, args):
+    """(exit status, the JSON report or None); a progress bar with the loss, then the fit's table."""
+    from render_backend.mitsuba_setup import RenderSetupError
+    from swatchlab.fit_jobs import FitJobError, fit_material
+
+    with tqdm(total=args.iterations, unit="step", desc=f"fit {args.material}", file=sys.stderr, disable=None) as bar:
+
+        def on_step(step):
+            bar.set_postfix(loss=f"{step.loss:.4g}")
+            bar.update(1)
+
+        def on_evaluation(shot):
+            bar.write(f"evaluated {shot['file']} ({shot['split']}): loss {shot['loss']:.4g}", file=sys.stderr)
+
+        try:
+            report = fit_material(workspace, session, args.material, iterations=args.iterations,
+                                  learning_rate=args.learning_rate, parameterisation=args.parameterisation,
+                                  quality=args.quality, spp=args.spp, max_width=args.max_width, seed=args.seed,
+                                  uncalibrated=args.uncalibrated, on_step=on_step,
+                                  on_evaluation=on_evaluation)  # fmt: skip
+        except (FitJobError, RenderSetupError, ValueError) as error:
+            print(f"fit: {error}; nothing was stored", file=sys.stderr)
+            return EXIT_SOME_FAILED, None
+    if not args.json:
+        rows = []
+        for name, value in report["parameters"].items():
+            start = report["initial"][name]
+            show = (lambda v: ", ".join(f"{x:.4g}" for x in v)) if isinstance(value, list) else (lambda v: f"{v:.4g}")
+            rows.append([name, show(start), show(value)])
+        print(_table(rows, ["parameter", "initial", "fitted"]))
+        shots = [[s["file"], s["split"], f"{s['loss']:.4g}", f"{s['rmse']:.4g}", str(s["pixels"])]
+                 for s in report["shots"]]  # fmt: skip
+        print()
+        print(_table(shots, ["shot", "split", "loss", "rmse", "pixels"]))
+        means = report["mean_loss"]
+        shown = {k: "none" if v is None else f"{v:.4g}" for k, v in means.items()}
+        print(f"\nfit {report['fit_id']} of {args.material}: final loss {report['loss']:.4g} after "
+              f"{report['iterations']} steps ({report['seconds']:.1f} s); mean loss fit {shown['fit']}, "
+              f"held-out {shown['holdout']}")  # fmt: skip
+        print(f"plot: {report['plot']}")
+    return EXIT_OK, report
+
+
 def _one_stage(args, stage) -> int:
     """Run one stage on the workspace; with --json, print its report alone on stdout."""
     with _open_workspace(args) as workspace:
@@ -176,6 +219,10 @@ def cmd_ingest(args) -> int:
 
 def cmd_render(args) -> int:
     return _one_stage(args, lambda workspace: _render_stage(workspace, args.session, args))
+
+
+def cmd_fit(args) -> int:
+    return _one_stage(args, lambda workspace: _fit_stage(workspace, args.session, args))
 
 
 def cmd_demo(args) -> int:
@@ -293,6 +340,26 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
     render.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     render.set_defaults(handler=cmd_render)
+    fit = commands.add_parser(
+        "fit", parents=[common], help="fit a material's fiber parameters to its fit shots; evaluate on held-out shots"
+    )
+    fit.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
+    fit.add_argument("--material", required=True, help="the material to fit (a [materials.NAME] of the manifest)")
+    fit.add_argument("--iterations", type=_positive_int, default=40, help="optimisation steps (default 40)")
+    fit.add_argument("--learning-rate", type=float, default=0.05,
+                     help="Adam's step in rescaled units, for every parameter (default 0.05)")  # fmt: skip
+    fit.add_argument("--parameterisation", choices=("rescaled", "raw"), default="rescaled",
+                     help="optimise r_p(value) (the seed's rescaling, default) or the raw values")  # fmt: skip
+    fit.add_argument("--quality", choices=("preview", "standard", "final"), default="preview",
+                     help="path depth and fiber density of the fit's and the evaluation's renders")  # fmt: skip
+    fit.add_argument("--spp", type=_positive_int, default=8, help="samples per pixel of each fit step (default 8)")
+    fit.add_argument("--max-width", type=_positive_int, default=64,
+                     help="fit on photographs box-averaged to at most this width (default 64)")  # fmt: skip
+    fit.add_argument("--seed", type=int, default=0, help="Monte Carlo seed")
+    fit.add_argument("--uncalibrated", action="store_true",
+                     help="use the photographs without a colour matrix (already in render RGB)")  # fmt: skip
+    fit.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    fit.set_defaults(handler=cmd_fit)
     check = commands.add_parser("check", parents=[common], help="verify the workspace's catalogue against its store")
     check.add_argument("--rehash", action="store_true", help="also re-hash every object (slow)")
     check.add_argument("--json", action="store_true")

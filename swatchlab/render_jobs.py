@@ -1,7 +1,8 @@
 """`swatchlab render`: render every sample shot of a session in its own configuration, and catalogue each render.
 
 Each shot renders at its photograph's resolution, with its material's fiber
-parameters: the preset's, overridden by the manifest's `[materials.M.parameters]`.
+parameters: its latest fit's (`swatchlab fit`) when there is one, else the
+preset's overridden by the manifest's `[materials.M.parameters]`.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ class RenderOutcome:
     noise: float
     fibers_kept: int
     control_points: int
+    fit_id: int | None = None  # the fit whose parameters it used; None: preset and manifest
 
 
 def material_parameters(spec: MaterialSpec) -> dict:
@@ -81,7 +83,9 @@ def render_session(
     scenes: dict = {}  # shots under one camera share their fibers and scene; only the light moves
     for row in shots:
         spec = session.materials[row["material"]]
-        parameters = material_parameters(spec)
+        fitted = workspace.latest_fit(session_name, row["material"]) if model == "fiber" else None
+        parameters = json.loads(fitted["parameters"]) if fitted else material_parameters(spec)
+        fit_id = fitted["id"] if fitted else None
         configuration = Configuration.from_dict(json.loads(row["configuration"]))
         result = render(
             configuration,
@@ -113,6 +117,7 @@ def render_session(
                 variant=result.variant,
                 object_sha256=sha,
                 object_bytes=size,
+                fit_id=fit_id,
             )
         )
         outcome = RenderOutcome(
@@ -126,6 +131,7 @@ def render_session(
             noise=result.noise,
             fibers_kept=result.fibers_kept,
             control_points=result.control_points,
+            fit_id=fit_id,
         )
         outcomes.append(outcome)
         if on_progress:

@@ -113,3 +113,23 @@ def test_shots_that_differ_in_their_light_share_one_scene_and_render_the_same():
     alone = render(moved, "fiber", params, "preview", resolution=RESOLUTION, fabric="cotton", seed=3, spp=8)
     np.testing.assert_allclose(shared[1].image, alone.image, rtol=1e-5, atol=1e-7)
     assert not np.allclose(shared[0].image, shared[1].image)
+
+
+def test_sample_region_mask_is_where_the_sample_renders():
+    from render_backend.render import sample_region_mask
+
+    params = PRESETS["cotton"].parameters
+    for config in (WIDE, configuration(0.12, 45.0, rotation_deg=30.0)):
+        mask = sample_region_mask(config, RESOLUTION)
+        covered = render(config, "fiber", params, "preview", resolution=RESOLUTION, fabric="cotton", spp=16)
+        lit = covered.image.sum(axis=2) > 0
+        print(f"mask {mask.sum()} px, lit {lit.sum()} px, agree {(mask == lit).mean():.3f}")
+        assert 0.1 < mask.mean() < 0.9  # the whole sample, and background around it
+        assert (mask == lit).mean() > 0.95  # disagreement only along the edge (fiber thickness, flyaways)
+    assert sample_region_mask(NARROW, RESOLUTION).all()  # a narrow view sees nothing but the sample
+    above = Configuration(
+        camera=Camera(position=(0.0, 0.0, 0.1), target=(0.0, 0.0, 0.2), up=(0.0, 1.0, 0.0), fov_deg=30.0),
+        light=NARROW.light,
+        sample=SAMPLE,
+    )
+    assert not sample_region_mask(above, RESOLUTION).any()  # looking away: no pixel meets the sample

@@ -1,0 +1,147 @@
+"""The fit: parameter vectors, finite gradients at the domain's corners, recovery of known parameters, and
+the rescaled parameterisation against raw values (the seed's reason for r_p)."""
+
+import time
+
+import numpy as np
+import pytest
+
+from configuration import FIBER_PARAMETER_DOMAIN
+from render_backend import rescaling
+from render_backend.fabric_presets import PRESETS
+from render_backend.fitting import (
+    SLOTS,
+    FitSettings,
+    FitTarget,
+    fit,
+    from_vector,
+    loss_and_gradient,
+    parameter_error,
+    project,
+    slot_label,
+    to_vector,
+    value_derivative,
+)
+from render_backend.synthetic_targets import apparatus_configuration, synthetic_targets
+
+TRUTH = {
+    "c_r": (0.15, 0.12, 0.1),
+    "beta_r_deg": 4.0,
+    "c_tt": (0.7, 0.5, 0.3),
+    "beta_tt_deg": 25.0,
+    "gamma_tt_deg": 15.0,
+}
+START = dict(PRESETS["cotton"].parameters)
+
+
+def corner(which: str) -> dict:
+    """Every parameter at its domain's low or high bound."""
+    pick = 0 if which == "low" else 1
+    return {
+        name: ((bounds[pick],) * 3 if bounds[2] else bounds[pick]) for name, bounds in FIBER_PARAMETER_DOMAIN.items()
+    }
+
+
+def test_vectors_round_trip_in_both_parameterisations():
+    for kind in ("rescaled", "raw"):
+        x = to_vector(TRUTH, kind)
+        assert x.shape == (len(SLOTS),) == (9,)
+        back = from_vector(x, kind)
+        for name, value in TRUTH.items():
+            np.testing.assert_allclose(back[name], value, rtol=1e-12)
+    assert [slot_label(s) for s in SLOTS][:4] == ["c_r[r]", "c_r[g]", "c_r[b]", "beta_r_deg"]
+
+
+def test_projection_keeps_the_fit_inside_its_bounds():
+    beta_tt = next(k for k, (name, _) in enumerate(SLOTS) if name == "beta_tt_deg")
+    rescaled = project(np.full(9, -0.5), "rescaled")
+    assert from_vector(rescaled, "rescaled")["beta_tt_deg"] == pytest.approx(10.0)  # the seed's clamp
+    assert rescaled[0] == 0.0 and project(np.full(9, 1.5), "rescaled").max() == 1.0
+    raw = from_vector(project(np.full(9, 1e6), "raw"), "raw")
+    assert raw == corner("high")
+    assert from_vector(project(np.full(9, -1e6), "raw"), "raw")["beta_tt_deg"] == 10.0
+    # The chain rule's factor is the rescaling curve's own slope.
+    x = to_vector(TRUTH, "rescaled")
+    assert value_derivative(x, "rescaled")[beta_tt] == pytest.approx(
+        float(rescaling.from_unit_derivative("beta_tt_deg", x[beta_tt]))
+    )
+    assert (value_derivative(x, "raw") == 1).all()
+
+
+def test_targets_are_validated():
+    configuration = apparatus_configuration(60, 90, 60)
+    with pytest.raises(ValueError, match="H x W x 3"):
+        FitTarget(configuration, np.zeros((4, 4)), np.ones((4, 4)), name="flat")
+    with pytest.raises(ValueError, match="no pixel has weight"):
+        FitTarget(configuration, np.zeros((4, 4, 3)), np.zeros((4, 4)), name="masked")
+    with pytest.raises(ValueError, match="non-finite"):
+        FitTarget(configuration, np.full((4, 4, 3), np.nan), np.ones((4, 4)), name="nan")
+    with pytest.raises(ValueError, match="parameterisation"):
+        FitSettings(parameterisation="log")
+
+
+@pytest.mark.parametrize("which", ["low", "high", "mixed"])
+def test_gradients_are_finite_at_the_corners_of_the_domain(which):
+    from render_backend.fitting import _Scenes
+    from render_backend.mitsuba_setup import load_mitsuba
+    from render_backend.render import quality_preset
+
+    mi = load_mitsuba()
+    if which == "mixed":
+        parameters = {**corner("low"), "c_tt": corner("high")["c_tt"], "gamma_tt_deg": 45.0}
+    else:
+        parameters = corner(which)
+    targets = synthetic_targets(TRUTH, "cotton", apparatus=[(60, 90, 60), (60, 90, -40)], resolution=(16, 12),
+                                spp=32)  # fmt: skip
+    scenes = _Scenes(mi, targets, parameters, quality_preset("preview"), 8, 0, "cotton")
+    for index, target in enumerate(targets):
+        loss, gradient = loss_and_gradient(mi, scenes.scene(index), target, parameters, spp=8, seed=3)
+        print(which, target.name, loss, np.round(gradient, 4))
+        assert np.isfinite(loss) and loss > 0
+        assert np.isfinite(gradient).all()
+        assert np.abs(gradient).max() > 0  # the parameters reach the image
+
+
+def test_a_fit_recovers_known_parameters_within_a_tenth_of_each_range():
+    """Photographs rendered from TRUTH (another seed, the same fabric); the fit starts at the cotton preset."""
+    targets = synthetic_targets(TRUTH, "cotton", resolution=(32, 24), spp=1024)
+    before = parameter_error(START, TRUTH)
+    started = time.perf_counter()
+    result = fit(targets, "cotton", START, FitSettings(iterations=50, learning_rate=0.05, spp=16))
+    after = parameter_error(result.parameters, TRUTH)
+    print(f"fit: {time.perf_counter() - started:.1f} s, loss {result.losses[0]:.3f} -> {result.final_loss:.3f}")
+    for slot, b, a in zip(SLOTS, before, after, strict=True):
+        print(f"  {slot_label(slot):13s} error (rescaled units) {b:.3f} -> {a:.3f}")
+    assert before.max() > 0.25  # the start is far from the truth
+    assert after.max() < 0.1, dict(zip(map(slot_label, SLOTS), np.round(after, 3), strict=True))
+    assert result.final_loss < result.losses[0]
+
+
+def iterations_to_converge(result, truth, tolerance: float) -> int:
+    """The first step at which every parameter's error (rescaled units) is below `tolerance` (the first,
+    not "from then on": at a few samples per pixel the parameters jitter about the optimum)."""
+    errors = [parameter_error(step.parameters, truth).max() for step in result.steps]
+    errors.append(parameter_error(result.parameters, truth).max())
+    return next((k for k, error in enumerate(errors) if error < tolerance), len(errors) + 1000)
+
+
+def test_rescaled_parameters_converge_in_fewer_iterations_than_raw_ones():
+    """Each parameterisation at its best single learning rate of a small sweep (the seed's Section 3 claim)."""
+    # TT widths tens of degrees from the start, albedos a few tenths: no single raw step size suits both.
+    # beta_R stays at the start's 9 deg: four 20 x 15 images barely see it (a yarn's twist spreads its
+    # fibers' directions wider than the R lobe), so its error would measure noise, not the parameterisation.
+    truth = {"c_r": (0.2, 0.2, 0.2), "beta_r_deg": 9.0, "c_tt": (0.5, 0.5, 0.5), "beta_tt_deg": 18.0,
+             "gamma_tt_deg": 12.0}  # fmt: skip
+    apparatus = [(60, 90, 60), (60, -90, 45), (60, 90, -40), (35, -90, -50)]
+    targets = synthetic_targets(truth, "cotton", apparatus=apparatus, resolution=(20, 15), spp=512)
+    sweeps = {"rescaled": (0.03, 0.1, 0.3), "raw": (0.03, 0.3, 3.0)}  # a decade apart; raw in value units
+    best = {}
+    for kind, rates in sweeps.items():
+        for rate in rates:
+            settings = FitSettings(iterations=30, learning_rate=rate, parameterisation=kind, spp=8)
+            steps = iterations_to_converge(fit(targets, "cotton", START, settings), truth, tolerance=0.15)
+            print(f"{kind:8s} lr {rate:<5g}: converged after {steps if steps < 1000 else 'never'} steps")
+            best[kind] = min(best.get(kind, 10**9), steps)
+    print(f"best: rescaled {best['rescaled']}, raw {best['raw']} steps")
+    assert best["rescaled"] < 30
+    assert best["rescaled"] < best["raw"]
