@@ -21,3 +21,4 @@ bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/ingest_throughput.py
 	$(VENV)/bin/python benchmarks/fiber_vs_hair.py
 	$(VENV)/bin/python benchmarks/calibration_vs_peers.py
+	$(VENV)/bin/python benchmarks/fit_convergence.py

@@ -108,29 +108,6 @@ def visible_region(configuration: Configuration, resolution: tuple[int, int]) ->
     return seen.intersection(whole)
 
 
-def sample_region_mask(configuration: Configuration, resolution: tuple[int, int]) -> np.ndarray:
-    """H x W booleans: the pixels whose centre ray meets the sample rectangle (the region a fit and a
-    comparison use). Row 0 is the image's top, as in Mitsuba's film."""
-    camera, sample = configuration.camera, configuration.sample
-    width, height = resolution
-    position, forward, right, true_up = camera.basis()
-    half_w = math.tan(math.radians(camera.fov_deg) / 2)
-    half_h = half_w * height / width
-    u = (np.arange(width) + 0.5) / width * 2 - 1
-    v = 1 - (np.arange(height) + 0.5) / height * 2
-    uu, vv = np.meshgrid(u, v)
-    directions = forward + (uu[..., None] * half_w) * right + (vv[..., None] * half_h) * true_up
-    dz = directions[..., 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(np.abs(dz) > 1e-12, -position[2] / dz, -1.0)
-    hits = position[:2] + t[..., None] * directions[..., :2]
-    angle = -math.radians(sample.rotation_deg)
-    c, s = math.cos(angle), math.sin(angle)
-    x, y = c * hits[..., 0] - s * hits[..., 1], s * hits[..., 0] + c * hits[..., 1]
-    inside = (np.abs(x) <= sample.size_m[0] / 2) & (np.abs(y) <= sample.size_m[1] / 2)
-    return inside & (t > 0)
-
-
 def light_rgb(spectrum: Spectrum) -> tuple[float, float, float]:
     """A light spectrum as linear Rec.709 RGB, scaled so that D65 is (1, 1, 1)."""
     from render_backend.mitsuba_setup import load_mitsuba

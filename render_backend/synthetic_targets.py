@@ -53,7 +53,8 @@ def synthetic_targets(
     seed: int = 10_000,
 ) -> list[FitTarget]:
     """One target per apparatus configuration, rendered with `truth` at `spp` (seed far from a fit's)."""
-    from render_backend.render import render, sample_region_mask
+    from configuration.sample_region import sample_region_mask
+    from render_backend.render import render
 
     targets = []
     scenes: dict = {}

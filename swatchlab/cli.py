@@ -352,7 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="optimise r_p(value) (the seed's rescaling, default) or the raw values")  # fmt: skip
     fit.add_argument("--quality", choices=("preview", "standard", "final"), default="preview",
                      help="path depth and fiber density of the fit's and the evaluation's renders")  # fmt: skip
-    fit.add_argument("--spp", type=_positive_int, default=8, help="samples per pixel of each fit step (default 8)")
+    fit.add_argument("--spp", type=_positive_int, default=16, help="samples per pixel of each fit step (default 16)")
     fit.add_argument("--max-width", type=_positive_int, default=64,
                      help="fit on photographs box-averaged to at most this width (default 64)")  # fmt: skip
     fit.add_argument("--seed", type=int, default=0, help="Monte Carlo seed")

@@ -36,7 +36,7 @@ def calibrated_photo(workspace: Workspace, row, matrix: np.ndarray | None) -> tu
     """(calibrated linear RGB, usable pixels) of an ingested sample image: the matrix applied, the sample
     region only, clipped pixels out."""
     from calib.constrained_solve import apply_matrix
-    from render_backend.render import sample_region_mask
+    from configuration.sample_region import sample_region_mask
 
     image = workspace.objects.get(row["object_sha256"])["RGB"].astype(np.float64)
     if matrix is not None:
@@ -81,7 +81,7 @@ def fit_material(
     learning_rate: float = 0.05,
     parameterisation: str = "rescaled",
     quality: str = "preview",
-    spp: int = 8,
+    spp: int = 16,
     max_width: int = 64,
     seed: int = 0,
     uncalibrated: bool = False,

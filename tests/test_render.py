@@ -116,7 +116,7 @@ def test_shots_that_differ_in_their_light_share_one_scene_and_render_the_same():
 
 
 def test_sample_region_mask_is_where_the_sample_renders():
-    from render_backend.render import sample_region_mask
+    from configuration.sample_region import sample_region_mask
 
     params = PRESETS["cotton"].parameters
     for config in (WIDE, configuration(0.12, 45.0, rotation_deg=30.0)):
