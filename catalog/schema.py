@@ -132,6 +132,36 @@ MIGRATIONS: tuple[str, ...] = (
     );
     CREATE INDEX fit_evaluations_by_fit ON fit_evaluations(fit_id);
     """,
+    # 4 -> 5: comparisons of a render with its calibrated photograph: metrics and error images.
+    """
+    CREATE TABLE comparisons (
+        id                   INTEGER PRIMARY KEY,
+        render_id            INTEGER NOT NULL REFERENCES renders(id),
+        image_id             INTEGER NOT NULL REFERENCES images(id),
+        shot_id              INTEGER NOT NULL REFERENCES shots(id),
+        calibration_id       INTEGER REFERENCES calibrations(id),
+        model                TEXT NOT NULL,
+        split                TEXT NOT NULL CHECK (split IN ('fit', 'holdout')),
+        aligned              INTEGER NOT NULL,
+        shift_y              REAL NOT NULL,
+        shift_x              REAL NOT NULL,
+        rmse                 REAL NOT NULL,
+        relative_mse         REAL NOT NULL,
+        relative_epsilon     REAL NOT NULL,
+        ssim                 REAL NOT NULL,
+        ssim_exposure        REAL NOT NULL,
+        flip                 REAL NOT NULL,
+        delta_e              REAL NOT NULL,
+        pixels               INTEGER NOT NULL,
+        photo_sha256         TEXT NOT NULL REFERENCES objects(sha256),
+        relative_sha256      TEXT NOT NULL REFERENCES objects(sha256),
+        false_colour_sha256  TEXT NOT NULL REFERENCES objects(sha256),
+        flip_sha256          TEXT NOT NULL REFERENCES objects(sha256),
+        seconds              REAL NOT NULL,
+        created_at           TEXT NOT NULL
+    );
+    CREATE INDEX comparisons_by_shot ON comparisons(shot_id, model);
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)

@@ -30,6 +30,13 @@ def utc_now() -> str:
     return datetime.now(UTC).isoformat(timespec="microseconds")
 
 
+# The id of a session's newest manifest (one parameter: the session's name).
+_NEWEST_MANIFEST = (
+    "(SELECT MAX(manifests.id) FROM manifests JOIN sessions ON manifests.session_id = sessions.id"
+    " WHERE sessions.name = ?)"
+)
+
+
 @dataclass(frozen=True)
 class ImageRecord:
     """One ingested image version, as it crosses from ingest into the catalogue."""
@@ -278,9 +285,7 @@ class Workspace:
             "SELECT shots.shot_index, shots.file, shots.role, shots.material, shots.split, shots.configuration,"
             " images.* FROM shots JOIN images ON images.id = ("
             "   SELECT MAX(id) FROM images WHERE images.shot_id = shots.id)"
-            " WHERE shots.manifest_id = (SELECT MAX(manifests.id) FROM manifests JOIN sessions"
-            "   ON manifests.session_id = sessions.id WHERE sessions.name = ?)"
-            " ORDER BY shots.shot_index",
+            " WHERE shots.manifest_id = " + _NEWEST_MANIFEST + " ORDER BY shots.shot_index",
             (session_name,),
         ).fetchall()
 
@@ -424,6 +429,58 @@ class Workspace:
             (fit_id,),
         ).fetchall()
 
+    # -- comparisons -----------------------------------------------------------------
+
+    def latest_renders(self, session_name: str) -> list[sqlite3.Row]:
+        """The newest render of each model for the newest image of every sample shot, in shot order."""
+        return self.db.execute(
+            "SELECT renders.*, shots.file, shots.material, shots.split, shots.shot_index, shots.configuration"
+            " FROM renders JOIN shots ON renders.shot_id = shots.id"
+            " WHERE shots.role = 'sample' AND shots.manifest_id = "
+            + _NEWEST_MANIFEST
+            + " AND renders.image_id = (SELECT MAX(id) FROM images WHERE images.shot_id = shots.id)"
+            " AND renders.id = (SELECT MAX(r.id) FROM renders r WHERE r.image_id = renders.image_id"
+            "   AND r.model = renders.model)"
+            " ORDER BY shots.shot_index, renders.model",
+            (session_name,),
+        ).fetchall()
+
+    def find_comparison(self, render_id: int, calibration_id: int | None, aligned: bool) -> sqlite3.Row | None:
+        return self.db.execute(
+            "SELECT * FROM comparisons WHERE render_id = ? AND calibration_id IS ? AND aligned = ?",
+            (render_id, calibration_id, int(aligned)),
+        ).fetchone()
+
+    def add_comparison(self, record: dict, objects: dict[str, tuple[str, int]]) -> int:
+        """Store a comparison; `objects` maps photo/relative/false_colour/flip to (sha256, bytes), all
+        already in the store."""
+        for sha, _ in objects.values():
+            if not self.objects.exists(sha):
+                raise RuntimeError(f"object {sha} is not in the store; refusing to catalogue it")
+        columns = {**record, **{f"{name}_sha256": sha for name, (sha, _) in objects.items()}, "created_at": utc_now()}
+        with self._transaction():
+            for sha, size in objects.values():
+                self.db.execute(
+                    "INSERT OR IGNORE INTO objects(sha256, bytes, created_at) VALUES (?, ?, ?)", (sha, size, utc_now())
+                )
+            names = ", ".join(columns)
+            marks = ", ".join("?" for _ in columns)
+            return self.db.execute(
+                f"INSERT INTO comparisons({names}) VALUES ({marks})", list(columns.values())
+            ).lastrowid
+
+    def comparisons_of_session(self, session_name: str) -> list[sqlite3.Row]:
+        """The newest comparison of each render that `latest_renders` lists, with shot and material."""
+        return self.db.execute(
+            "SELECT comparisons.*, shots.file, shots.material, shots.shot_index, renders.object_sha256 AS render_sha256,"
+            " renders.fit_id, renders.quality, renders.spp FROM comparisons"
+            " JOIN shots ON comparisons.shot_id = shots.id JOIN renders ON comparisons.render_id = renders.id"
+            " WHERE comparisons.id = (SELECT MAX(c.id) FROM comparisons c WHERE c.shot_id = comparisons.shot_id"
+            "   AND c.model = comparisons.model)"
+            " AND shots.manifest_id = " + _NEWEST_MANIFEST + " ORDER BY shots.shot_index, comparisons.model",
+            (session_name,),
+        ).fetchall()
+
     # -- integrity -------------------------------------------------------------------
 
     def verify(self, *, rehash: bool = False) -> VerifyReport:
@@ -435,6 +492,8 @@ class Workspace:
             sha
             for row in self.db.execute(
                 "SELECT object_sha256, mask_sha256 FROM images UNION ALL SELECT object_sha256, NULL FROM renders"
+                " UNION ALL SELECT photo_sha256, relative_sha256 FROM comparisons"
+                " UNION ALL SELECT false_colour_sha256, flip_sha256 FROM comparisons"
             )
             for sha in row
             if sha is not None

@@ -196,6 +196,34 @@ def _fit_stage(workspace: Workspace, session: str, args):
     return EXIT_OK, report
 
 
+def _compare_stage(workspace: Workspace, session: str, args):
+    """(exit status, the JSON report or None); prints per-shot and aggregate tables unless --json."""
+    from compare import MetricInputError
+    from swatchlab.compare_jobs import CompareJobError, compare_session
+
+    total = len(workspace.latest_renders(session))
+    try:
+        with tqdm(total=total, unit="render", desc="compare", file=sys.stderr, disable=None) as bar:
+            report = compare_session(workspace, session, align=args.align, uncalibrated=args.uncalibrated,
+                                     on_progress=lambda result: bar.update(1))  # fmt: skip
+    except (CompareJobError, MetricInputError) as error:
+        print(f"compare: {error}", file=sys.stderr)
+        return EXIT_SOME_FAILED, None
+    if not args.json:
+
+        def number(value, digits=4):
+            return "" if value is None else f"{value:.{digits}g}"
+
+        rows = [[r["file"], r["model"], r["split"], r["status"], number(r["rmse"]), number(r["relative_mse"]),
+                 number(r["ssim"]), number(r["flip"]), number(r["delta_e"], 3)] for r in report["comparisons"]]  # fmt: skip
+        print(_table(rows, ["shot", "model", "split", "status", "rmse", "rel. mse", "ssim", "flip", "ΔE00"]))
+        print()
+        rows = [[a["material"], a["model"], a["split"], str(a["shots"]), number(a["rmse"]), number(a["relative_mse"]),
+                 number(a["ssim"]), number(a["flip"]), number(a["delta_e"], 3)] for a in report["aggregates"]]  # fmt: skip
+        print(_table(rows, ["material", "model", "split", "shots", "rmse", "rel. mse", "ssim", "flip", "ΔE00"]))
+    return EXIT_OK, report
+
+
 def _one_stage(args, stage) -> int:
     """Run one stage on the workspace; with --json, print its report alone on stdout."""
     with _open_workspace(args) as workspace:
@@ -223,6 +251,10 @@ def cmd_render(args) -> int:
 
 def cmd_fit(args) -> int:
     return _one_stage(args, lambda workspace: _fit_stage(workspace, args.session, args))
+
+
+def cmd_compare(args) -> int:
+    return _one_stage(args, lambda workspace: _compare_stage(workspace, args.session, args))
 
 
 def cmd_demo(args) -> int:
@@ -360,6 +392,16 @@ def build_parser() -> argparse.ArgumentParser:
                      help="use the photographs without a colour matrix (already in render RGB)")  # fmt: skip
     fit.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     fit.set_defaults(handler=cmd_fit)
+    compare = commands.add_parser(
+        "compare", parents=[common], help="metrics and error images of every newest render against its photograph"
+    )
+    compare.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
+    compare.add_argument("--align", action="store_true",
+                         help="shift each render onto its photograph by phase correlation first (shift recorded)")  # fmt: skip
+    compare.add_argument("--uncalibrated", action="store_true",
+                         help="use the photographs without a colour matrix (already in render RGB)")  # fmt: skip
+    compare.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    compare.set_defaults(handler=cmd_compare)
     check = commands.add_parser("check", parents=[common], help="verify the workspace's catalogue against its store")
     check.add_argument("--rehash", action="store_true", help="also re-hash every object (slow)")
     check.add_argument("--json", action="store_true")

@@ -25,27 +25,12 @@ from catalog.workspace import EvaluationRecord, FitRecord, RenderRecord
 from configuration import Configuration
 from ingest import parse_session
 from ingest.manifest import SPLITS
+from swatchlab.photos import calibrated_photo, session_matrix
 from swatchlab.render_jobs import RenderJobError, fabric_of, material_parameters
 
 
 class FitJobError(ValueError):
     """The material cannot be fitted as asked; the message says why and what to do."""
-
-
-def calibrated_photo(workspace: Workspace, row, matrix: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """(calibrated linear RGB, usable pixels) of an ingested sample image: the matrix applied, the sample
-    region only, clipped pixels out."""
-    from calib.constrained_solve import apply_matrix
-    from configuration.sample_region import sample_region_mask
-
-    image = workspace.objects.get(row["object_sha256"])["RGB"].astype(np.float64)
-    if matrix is not None:
-        image = apply_matrix(image, matrix)
-    configuration = Configuration.from_dict(json.loads(row["configuration"]))
-    usable = sample_region_mask(configuration, (row["width"], row["height"]))
-    if row["mask_sha256"]:
-        usable &= workspace.objects.get(row["mask_sha256"])["Y"] <= 0
-    return image, usable
 
 
 def downsample(image: np.ndarray, usable: np.ndarray, factor: int) -> tuple[np.ndarray, np.ndarray]:
@@ -108,11 +93,10 @@ def fit_material(
     fit_rows = [r for r in rows if r["split"] == "fit"]
     if not fit_rows:
         raise FitJobError(f'material {material!r} has no ingested shots with split = "fit" to fit to')
-    calibration = workspace.latest_calibration(session_name)
-    if calibration is None and not uncalibrated:
-        raise FitJobError(f"session {session_name!r} has no colour calibration: run swatchlab calibrate "
-                          f"{session_name} first (or pass --uncalibrated for photos already in render RGB)")  # fmt: skip
-    matrix = np.array(json.loads(calibration["matrix"])) if calibration is not None and not uncalibrated else None
+    try:
+        calibration_id, matrix = session_matrix(workspace, session_name, uncalibrated=uncalibrated)
+    except ValueError as error:
+        raise FitJobError(str(error)) from None
     try:
         initial = material_parameters(spec)
     except RenderJobError as error:
@@ -175,7 +159,7 @@ def fit_material(
     write_fit_png(plot, history, title=f"{session_name} / {material}: {parameterisation} fit, {iterations} iterations")
     record = FitRecord(
         session=session_name, material=material, model="fiber",
-        calibration_id=None if matrix is None else calibration["id"],
+        calibration_id=calibration_id,
         parameters=_jsonable(result.parameters), initial=_jsonable(initial),
         settings={**asdict(settings), "max_width": max_width, "targets": [t.name for t in targets]},
         history=history, loss=result.final_loss, iterations=iterations, seconds=fit_seconds,

@@ -7,15 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import BLACK, WHITE, SessionFolder, base_manifest, run_cli
+from conftest import run_cli
+from rendered_session import add_known_calibration, write_rendered_session
 from test_fitting import START, TRUTH
 
-from catalog import Workspace
-from ingest.dng_writer import write_dng
-from ingest.synthetic_capture import mosaic_from_linear
 from render_backend.fitting import parameter_error
-from render_backend.render import render
-from render_backend.synthetic_targets import apparatus_configuration
 
 # (file, split, camera elevation, light azimuth, light elevation)
 SHOTS = (
@@ -28,7 +24,6 @@ SHOTS = (
     ("low_under.dng", "holdout", 35, 90, -20),
     ("low_under_behind.dng", "holdout", 35, -90, -50),
 )
-PHOTO_GAIN = 0.5  # the camera records half the render's values; the calibration's matrix (2 I) undoes it
 
 
 def cli(workspace, *args):
@@ -38,36 +33,11 @@ def cli(workspace, *args):
 @pytest.fixture(scope="module")
 def fitted_session(tmp_path_factory):
     root = tmp_path_factory.mktemp("fit") / "session"
-    root.mkdir()
-    folder = SessionFolder(root=root, manifest=base_manifest(materials={"wool": {"preset": "cotton"}}))
-    for file, split, *angles in SHOTS:
-        configuration = apparatus_configuration(*angles)
-        photo = render(configuration, "fiber", TRUTH, "preview", resolution=(64, 48), fabric="cotton", seed=777,
-                       spp=256).image  # fmt: skip
-        mosaic = mosaic_from_linear(photo, black_levels=BLACK, white_level=WHITE,
-                                    gain=PHOTO_GAIN * (WHITE - min(BLACK)))  # fmt: skip
-        write_dng(root / file, mosaic, black_levels=BLACK, white_level=WHITE)
-        camera, light = configuration.camera, configuration.light
-        folder.manifest["shots"].append({
-            "file": file, "role": "sample", "material": "wool", "split": split,
-            "camera": {"position": list(camera.position), "target": [0.0, 0.0, 0.0], "up": [0.0, 0.0, 1.0],
-                       "fov_deg": camera.fov_deg},
-            "light": {"position": list(light.position), "spectrum": "D65", "intensity_w_sr": light.intensity_w_sr},
-        })  # fmt: skip
-    folder.add_dng("chart.dng", shot={"file": "chart.dng", "role": "chart"})
-    folder.write()
-    workspace = root.parent / "workspace"
-    result = cli(workspace, "ingest", str(root), "--demosaic", "half")
-    assert result.returncode == 0, result.stderr
-
+    shots = [(file, "wool", split, *angles) for file, split, *angles in SHOTS]
+    workspace = write_rendered_session(root, shots, {"wool": {"preset": "cotton"}}, TRUTH)
     uncalibrated = cli(workspace, "fit", "test-session", "--material", "wool", "--iterations", "2")
     unknown = cli(workspace, "fit", "test-session", "--material", "silk", "--iterations", "2")
-    with Workspace(workspace) as ws:
-        chart = next(row for row in ws.images_of_session("test-session") if row["role"] == "chart")
-        # A calibration as `swatchlab calibrate` stores it, with a known matrix.
-        report = {"matrix": (np.eye(3) / PHOTO_GAIN).tolist(), "anchor_index": 18, "white_residual": 0.0,
-                  "delta_e": {"mean": 0.0}, "verdict": "good"}  # fmt: skip
-        ws.add_calibration(shot_id=chart["shot_id"], image_id=chart["id"], report=report, spp=1, seconds=0.0)
+    add_known_calibration(workspace)
     fitted = cli(workspace, "fit", "test-session", "--material", "wool", "--iterations", "30", "--learning-rate",
                  "0.1", "--spp", "8", "--max-width", "32", "--json")  # fmt: skip
     return workspace, uncalibrated, unknown, fitted

@@ -13,7 +13,7 @@ def modules_after(statement: str) -> set[str]:
     return set(result.stdout.split())
 
 
-@pytest.mark.parametrize("package", ["catalog", "configuration", "ingest", "calib", "swatchlab.cli"])
+@pytest.mark.parametrize("package", ["catalog", "configuration", "ingest", "calib", "compare", "swatchlab.cli"])
 def test_importing_a_stage_does_not_import_mitsuba(package):
     loaded = modules_after(f"import {package}")
     assert not {"mitsuba", "drjit"} & loaded
@@ -22,6 +22,12 @@ def test_importing_a_stage_does_not_import_mitsuba(package):
 def test_the_render_stage_never_imports_the_catalogue():
     loaded = modules_after(
         "import render_backend.render, render_backend.fiber_bcsdf, render_backend.chart_scene, "
-        "render_backend.fabric_geometry, render_backend.rescaling"
+        "render_backend.fabric_geometry, render_backend.rescaling, render_backend.fitting, "
+        "render_backend.synthetic_targets"
     )
     assert not {"catalog", "ingest", "calib", "swatchlab"} & {name.split(".")[0] for name in loaded}
+
+
+def test_compare_needs_neither_the_renderer_nor_calibration():
+    loaded = modules_after("import compare, compare.metrics, compare.error_images, compare.alignment")
+    assert not {"render_backend", "calib", "ingest", "swatchlab", "mitsuba"} & {name.split(".")[0] for name in loaded}

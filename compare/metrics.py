@@ -1,0 +1,148 @@
+"""Photograph-against-render metrics on the usable pixels (sample region, not clipped), linear RGB in.
+
+- RMSE of the linear values.
+- Relative MSE: mean of (render - photo)^2 / (photo^2 + epsilon m^2), m the
+  photo's mean on the usable pixels and epsilon (0.01, recorded) keeping
+  near-black pixels from dominating whatever the light level.
+- SSIM (Wang et al. 2004: Gaussian window sigma 1.5, K1 0.01, K2 0.03) on
+  tone-mapped images with an explicit data range of 1: both images are scaled
+  by the same exposure (the photo's 99th percentile on the usable pixels maps
+  to 1), clipped to [0, 1] and sRGB-encoded; the SSIM map is averaged over the
+  usable pixels.
+- Mean HDR-FLIP (NVIDIA's `flip-evaluator`, photo as reference), averaged over
+  the usable pixels. SSIM and FLIP filter over neighbourhoods, so outside the
+  usable pixels the render takes the photo's values first. Its inputs are validated here first: the library calls
+  sys.exit on bad ones.
+- CIEDE2000 of the mean colours with the textile weighting (kL = 2): both
+  means from the render colour space (linear Rec.709 primaries, D65) to CIELAB
+  (D65), scaled together so that the photo's mean luminance is Y = 0.5.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+RELATIVE_EPSILON = 0.01
+_SRGB_TO_XYZ = np.array(
+    [[0.4124564, 0.3575761, 0.1804375], [0.2126729, 0.7151522, 0.0721750], [0.0193339, 0.1191920, 0.9503041]]
+)
+
+
+class MetricInputError(ValueError):
+    """The images cannot be compared as given; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class Metrics:
+    rmse: float
+    relative_mse: float
+    relative_epsilon: float
+    ssim: float
+    ssim_exposure: float  # the factor both images were scaled by before tone mapping
+    flip: float
+    delta_e_mean_colour: float
+    pixels: int
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def validate(photo: np.ndarray, render: np.ndarray, usable: np.ndarray) -> None:
+    """Shapes, dtypes and values a comparison accepts; raises MetricInputError naming the problem."""
+    for name, image in (("photograph", photo), ("render", render)):
+        if image.ndim != 3 or image.shape[2] != 3:
+            raise MetricInputError(f"{name}: expected an H x W x 3 image, got shape {image.shape}")
+        if not np.isfinite(image).all():
+            raise MetricInputError(f"{name}: {int((~np.isfinite(image)).sum())} non-finite values")
+    if photo.shape != render.shape:
+        raise MetricInputError(f"photograph {photo.shape[:2]} and render {render.shape[:2]} differ in size")
+    if usable.shape != photo.shape[:2]:
+        raise MetricInputError(f"usable mask {usable.shape} does not match the images {photo.shape[:2]}")
+    if not usable.any():
+        raise MetricInputError("no usable pixel (sample region empty or all clipped)")
+
+
+def tone_map(image: np.ndarray, exposure: float) -> np.ndarray:
+    """exposure * image, clipped to [0, 1], sRGB-encoded (IEC 61966-2-1)."""
+    v = np.clip(image * exposure, 0.0, 1.0)
+    return np.where(v <= 0.0031308, 12.92 * v, 1.055 * np.power(v, 1 / 2.4) - 0.055)
+
+
+def ssim(photo: np.ndarray, render: np.ndarray, usable: np.ndarray) -> tuple[float, float]:
+    """(mean SSIM over the usable pixels, the exposure used) on tone-mapped images, data range 1."""
+    from skimage.metrics import structural_similarity
+
+    level = float(np.percentile(photo[usable].mean(axis=1), 99))
+    exposure = 1.0 / level if level > 0 else 1.0
+    a, b = tone_map(photo, exposure), tone_map(render, exposure)
+    if min(a.shape[:2]) < 7:
+        raise MetricInputError(f"SSIM needs images of at least 7 x 7 pixels, got {a.shape[1]} x {a.shape[0]}")
+    _, full = structural_similarity(a, b, channel_axis=2, data_range=1.0, gaussian_weights=True, sigma=1.5,
+                                    use_sample_covariance=False, full=True)  # fmt: skip
+    return float(full.mean(axis=2)[usable].mean()), exposure
+
+
+def flip_map(photo: np.ndarray, render: np.ndarray) -> np.ndarray:
+    """HDR-FLIP error per pixel (H x W, in [0, 1]), the photograph as reference.
+
+    FLIP derives its exposure range from the reference and calls sys.exit when
+    that range is empty (an all-black reference: log of zero). So both images
+    are first scaled together to a reference mean of 1 (HDR-FLIP's exposure
+    range moves with the scale, the map does not), negative values (a
+    calibrated photo's noise below black) are clipped to 0, and 1e-6 is added
+    to both: an all-black pair becomes a constant one, which FLIP accepts."""
+    import flip_evaluator as flip
+
+    reference, test = np.maximum(photo, 0.0), np.maximum(render, 0.0)
+    mean = float(reference.mean()) or float(test.mean())
+    scale = 1.0 / mean if mean > 0 else 1.0
+    reference = np.ascontiguousarray(reference * scale + 1e-6, dtype=np.float32)
+    test = np.ascontiguousarray(test * scale + 1e-6, dtype=np.float32)
+    error, _, _ = flip.evaluate(reference, test, "HDR", applyMagma=False, computeMeanError=False)
+    error = np.asarray(error, dtype=np.float32)
+    return error[..., 0] if error.ndim == 3 else error
+
+
+def rec709_to_lab(rgb: np.ndarray) -> np.ndarray:
+    """Linear Rec.709 (D65) to CIELAB (D65), white Y = 1."""
+    import colour
+
+    xyz = np.asarray(rgb, dtype=np.float64) @ _SRGB_TO_XYZ.T
+    return colour.XYZ_to_Lab(xyz, colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"])
+
+
+def delta_e_mean_colour(photo: np.ndarray, render: np.ndarray, usable: np.ndarray) -> float:
+    """CIEDE2000 (textiles, kL = 2) between the mean colours, both scaled so the photo's mean Y is 0.5:
+    the fabric's colour at a mid exposure, not the apparatus' absolute light level."""
+    import colour
+
+    photo_mean, render_mean = photo[usable].mean(axis=0), render[usable].mean(axis=0)
+    luminance = float(_SRGB_TO_XYZ[1] @ photo_mean)
+    scale = 0.5 / luminance if luminance > 0 else 1.0
+    lab_photo, lab_render = rec709_to_lab(photo_mean * scale), rec709_to_lab(render_mean * scale)
+    return float(colour.delta_E(lab_photo, lab_render, method="CIE 2000", textiles=True))
+
+
+def compare_images(photo: np.ndarray, render: np.ndarray, usable: np.ndarray,
+                   *, epsilon: float = RELATIVE_EPSILON) -> tuple[Metrics, np.ndarray]:  # fmt: skip
+    """(the metrics, the FLIP map) of `render` against `photo` on the `usable` pixels."""
+    photo, render = np.asarray(photo, dtype=np.float64), np.asarray(render, dtype=np.float64)
+    usable = np.asarray(usable, dtype=bool)
+    validate(photo, render, usable)
+    difference = (render - photo)[usable]
+    rmse = math.sqrt(float(np.mean(difference**2)))
+    floor = max(epsilon * float(photo[usable].mean()) ** 2, 1e-30)
+    relative = float(np.mean(difference**2 / (photo[usable] ** 2 + floor)))
+    # SSIM and FLIP filter over neighbourhoods: outside the usable pixels the render takes the photo's
+    # values, so what lies there (background, clipped pixels) neither adds error nor leaks into it.
+    inside = np.where(usable[..., None], render, photo)
+    similarity, exposure = ssim(photo, inside, usable)
+    flip_error = flip_map(photo, inside)
+    metrics = Metrics(rmse=rmse, relative_mse=relative, relative_epsilon=epsilon, ssim=similarity,
+                      ssim_exposure=exposure, flip=float(flip_error[usable].mean()),
+                      delta_e_mean_colour=delta_e_mean_colour(photo, render, usable),
+                      pixels=int(usable.sum()))  # fmt: skip
+    return metrics, flip_error

@@ -1,0 +1,85 @@
+"""`swatchlab compare` end to end: renders of the photographs' own parameters score well, wrong parameters
+score worse, fit and held-out shots aggregate apart, a re-run recomputes nothing, the store stays consistent."""
+
+import json
+import sqlite3
+
+import pytest
+from conftest import run_cli
+from rendered_session import add_known_calibration, write_rendered_session
+from test_fitting import TRUTH
+
+WRONG = {"c_r": [0.6, 0.6, 0.6], "beta_r_deg": 9.0, "c_tt": [0.1, 0.1, 0.9], "beta_tt_deg": 40.0, "gamma_tt_deg": 40.0}
+SHOTS = (
+    ("wool_front.dng", "wool", "fit", 60, 90, 60),
+    ("wool_under.dng", "wool", "fit", 60, 90, -40),
+    ("wool_side.dng", "wool", "holdout", 60, -90, 45),
+    ("felt_front.dng", "felt", "fit", 60, 90, 60),
+    ("felt_under.dng", "felt", "holdout", 60, 90, -40),
+)
+
+
+def cli(workspace, *args):
+    return run_cli(*args, "--workspace", str(workspace))
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory):
+    materials = {
+        "wool": {
+            "preset": "cotton",
+            "parameters": {k: list(v) if isinstance(v, tuple) else v for k, v in TRUTH.items()},
+        },
+        "felt": {"preset": "cotton", "parameters": WRONG},
+    }
+    workspace = write_rendered_session(tmp_path_factory.mktemp("compare") / "session", SHOTS, materials, TRUTH)
+    rendered = cli(workspace, "render", "test-session", "--quality", "preview", "--spp", "64")
+    assert rendered.returncode == 0, rendered.stderr
+    uncalibrated = cli(workspace, "compare", "test-session")
+    add_known_calibration(workspace)
+    first = cli(workspace, "compare", "test-session", "--json")
+    second = cli(workspace, "compare", "test-session", "--json")
+    return workspace, uncalibrated, first, second
+
+
+def test_compare_needs_a_calibration(compared):
+    _, uncalibrated, _, _ = compared
+    assert uncalibrated.returncode == 1 and "swatchlab calibrate test-session" in uncalibrated.stderr
+
+
+def test_right_parameters_score_better_than_wrong_ones_on_every_metric(compared):
+    _, _, first, _ = compared
+    assert first.returncode == 0, first.stderr
+    report = json.loads(first.stdout)
+    by_file = {c["file"]: c for c in report["comparisons"]}
+    assert set(by_file) == {s[0] for s in SHOTS} and all(c["status"] == "compared" for c in by_file.values())
+    for right, wrong in (("wool_front.dng", "felt_front.dng"), ("wool_under.dng", "felt_under.dng")):
+        a, b = by_file[right], by_file[wrong]
+        print(f"{right}: {a}\n{wrong}: {b}")
+        assert a["rmse"] < b["rmse"] and a["relative_mse"] < b["relative_mse"] and a["flip"] < b["flip"]
+        assert a["ssim"] > b["ssim"] and a["delta_e"] < b["delta_e"]
+        assert a["delta_e"] < 3.0 and a["pixels"] == 32 * 24 and a["shift"] == [0.0, 0.0]
+    groups = {(a["material"], a["split"]): a for a in report["aggregates"]}
+    assert set(groups) == {("wool", "fit"), ("wool", "holdout"), ("felt", "fit"), ("felt", "holdout")}
+    assert groups[("wool", "fit")]["shots"] == 2
+    assert groups[("wool", "fit")]["rmse"] == pytest.approx((by_file["wool_front.dng"]["rmse"] +
+                                                             by_file["wool_under.dng"]["rmse"]) / 2)  # fmt: skip
+
+
+def test_a_rerun_recomputes_nothing_and_the_store_stays_consistent(compared):
+    workspace, _, first, second = compared
+    again = json.loads(second.stdout)
+    assert {c["status"] for c in again["comparisons"]} == {"unchanged"}
+    assert [c["rmse"] for c in again["comparisons"]] == [c["rmse"] for c in json.loads(first.stdout)["comparisons"]]
+    db = sqlite3.connect(workspace / "catalog.sqlite")
+    assert db.execute("SELECT COUNT(*) FROM comparisons").fetchone()[0] == len(SHOTS)
+    assert cli(workspace, "check", "--rehash").returncode == 0  # photo and error images are referenced objects
+
+
+def test_alignment_finds_no_shift_where_there_is_none(compared):
+    workspace = compared[0]
+    aligned = cli(workspace, "compare", "test-session", "--align", "--json")
+    assert aligned.returncode == 0, aligned.stderr
+    for comparison in json.loads(aligned.stdout)["comparisons"]:
+        assert comparison["status"] == "compared"
+        assert all(abs(s) <= 0.5 for s in comparison["shift"]), comparison
