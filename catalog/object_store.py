@@ -38,10 +38,11 @@ def content_sha256(channels: dict[str, np.ndarray]) -> str:
 class ObjectStore:
     """Images by content hash under `root`; nothing is ever overwritten."""
 
-    def __init__(self, root: str | os.PathLike) -> None:
+    def __init__(self, root: str | os.PathLike, *, create: bool = True) -> None:
         self.root = Path(root)
         self.tmp_dir = self.root / "tmp"
-        self.tmp_dir.mkdir(parents=True, exist_ok=True)
+        if create:
+            self.tmp_dir.mkdir(parents=True, exist_ok=True)
 
     def path(self, sha256: str) -> Path:
         """Where the object `sha256` lives (whether or not it exists)."""

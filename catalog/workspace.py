@@ -129,10 +129,31 @@ class VerifyReport:
 
 
 class Workspace:
-    """The catalogue and object store under `root`, created on first use."""
+    """The catalogue and object store under `root`, created on first use.
 
-    def __init__(self, root: str | os.PathLike) -> None:
+    `read_only=True` (the gallery) opens an existing workspace without the
+    right to write: no folder is created, no migration runs, and a catalogue
+    of another schema version is refused with what to do."""
+
+    def __init__(self, root: str | os.PathLike, *, read_only: bool = False) -> None:
         self.root = Path(root)
+        self.read_only = read_only
+        if read_only:
+            database = self.root / "catalog.sqlite"
+            if not database.is_file():
+                raise FileNotFoundError(f"workspace {self.root}: no catalog.sqlite (run swatchlab ingest first)")
+            self.objects = ObjectStore(self.root / "objects", create=False)
+            self.db = sqlite3.connect(f"{database.resolve().as_uri()}?mode=ro", uri=True, timeout=30.0,
+                                      isolation_level=None, check_same_thread=False)  # fmt: skip
+            self.db.row_factory = sqlite3.Row
+            self.db.execute("PRAGMA busy_timeout=30000")
+            if self.schema_version != SCHEMA_VERSION:
+                self.db.close()
+                raise RuntimeError(
+                    f"workspace {self.root}: catalogue schema version {self.schema_version}, this swatchlab reads "
+                    f"{SCHEMA_VERSION}; run any swatchlab command on it once (or upgrade swatchlab)"
+                )
+            return
         self.root.mkdir(parents=True, exist_ok=True)
         self.objects = ObjectStore(self.root / "objects")
         self.db = sqlite3.connect(self.root / "catalog.sqlite", timeout=30.0, isolation_level=None)
@@ -480,6 +501,14 @@ class Workspace:
             " AND shots.manifest_id = " + _NEWEST_MANIFEST + " ORDER BY shots.shot_index, comparisons.model",
             (session_name,),
         ).fetchall()
+
+    def image(self, image_id: int) -> sqlite3.Row | None:
+        """One ingested image version's row."""
+        return self.db.execute("SELECT * FROM images WHERE id = ?", (image_id,)).fetchone()
+
+    def has_object(self, sha256: str) -> bool:
+        """Whether the catalogue knows object `sha256` (the gallery serves nothing else)."""
+        return self.db.execute("SELECT 1 FROM objects WHERE sha256 = ?", (sha256,)).fetchone() is not None
 
     # -- integrity -------------------------------------------------------------------
 

@@ -11,6 +11,8 @@ if ! compgen -G "/usr/lib/*/libLLVM*.so.1[6-9]*" >/dev/null && ! compgen -G "/us
    && ! compgen -G "/usr/lib/*/libLLVM*.so.[2-9][0-9]*" >/dev/null; then
   missing+=(libllvm19)
 fi
+# The gallery's browser tests drive Debian's Chromium through Playwright (no browser download).
+command -v chromium >/dev/null 2>&1 || missing+=(chromium)
 
 if [ ${#missing[@]} -gt 0 ]; then
   if [ "$(id -u)" -ne 0 ]; then

@@ -257,6 +257,27 @@ def cmd_compare(args) -> int:
     return _one_stage(args, lambda workspace: _compare_stage(workspace, args.session, args))
 
 
+def serve(workspace_root: Path, host: str, port: int) -> int:
+    """Serve the gallery of `workspace_root` until interrupted."""
+    import uvicorn
+
+    from web import create_app
+
+    try:
+        app = create_app(workspace_root)
+    except (FileNotFoundError, RuntimeError) as error:
+        print(f"serve: {error}", file=sys.stderr)
+        return EXIT_SOME_FAILED
+    shown = f"[{host}]" if ":" in host else host
+    print(f"gallery: http://{shown}:{port}/  (Ctrl+C stops it)", flush=True)
+    uvicorn.run(app, host=host, port=port, log_level="warning")
+    return EXIT_OK
+
+
+def cmd_serve(args) -> int:
+    return serve(args.workspace if args.workspace is not None else default_workspace_path(), args.host, args.port)
+
+
 def cmd_demo(args) -> int:
     """The whole pipeline on the built-in session; each stage says how long it took."""
     from swatchlab.demo_session import write_demo_session
@@ -280,12 +301,19 @@ def cmd_demo(args) -> int:
             started = time.perf_counter()
             status, stages["render"] = _render_stage(workspace, session, args)
             print(f"[demo] render {args.model} at {args.quality}: {time.perf_counter() - started:.1f} s", file=where)
+        if status == EXIT_OK:
+            started = time.perf_counter()
+            args.align = args.uncalibrated = False
+            status, stages["compare"] = _compare_stage(workspace, session, args)
+            print(f"[demo] compare: {time.perf_counter() - started:.1f} s", file=where)
         print(f"\nworkspace:  {workspace.root.resolve()}", file=where)
         print(f"catalogue:  {(workspace.root / 'catalog.sqlite').resolve()}", file=where)
         print(f"images:     {workspace.objects.root.resolve()}", file=where)
         print(f"session:    {session_dir.resolve()}", file=where)
     if args.json:
         print(json.dumps(stages, indent=2))
+    if status == EXIT_OK and not args.no_serve:
+        return serve(workspace.root, args.host, args.port)
     return status
 
 
@@ -353,6 +381,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="write the built-in demo session and run the pipeline on it",
     )
     demo.set_defaults(handler=cmd_demo, quality="preview", shot=None, calibration_spp=32)
+    demo.add_argument("--no-serve", action="store_true", help="stop after the pipeline instead of serving the gallery")
+    demo.add_argument(
+        "--host", default="127.0.0.1", help="the gallery's address (default 127.0.0.1: this machine only)"
+    )
+    demo.add_argument("--port", type=int, default=8000, help="the gallery's port (default 8000)")
     demo.add_argument(
         "--report", type=Path, default=None, help="calibration report PNG (default: WORKSPACE/demo-calibration.png)"
     )
@@ -402,6 +435,11 @@ def build_parser() -> argparse.ArgumentParser:
                          help="use the photographs without a colour matrix (already in render RGB)")  # fmt: skip
     compare.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     compare.set_defaults(handler=cmd_compare)
+    serve_command = commands.add_parser("serve", parents=[common], help="serve the workspace's comparison gallery")
+    serve_command.add_argument("--host", default="127.0.0.1",
+                               help="address to bind (default 127.0.0.1: this machine only)")  # fmt: skip
+    serve_command.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    serve_command.set_defaults(handler=cmd_serve)
     check = commands.add_parser("check", parents=[common], help="verify the workspace's catalogue against its store")
     check.add_argument("--rehash", action="store_true", help="also re-hash every object (slow)")
     check.add_argument("--json", action="store_true")

@@ -142,3 +142,12 @@ def run_cli(*args: str, env: dict | None = None, cwd: Path | None = None) -> sub
     return subprocess.run(
         [sys.executable, "-m", "swatchlab", *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=300
     )
+
+
+@pytest.fixture(scope="session")
+def demo_workspace(tmp_path_factory) -> Path:
+    """A workspace after `swatchlab demo --no-serve`: ingested, calibrated, rendered and compared."""
+    workspace = tmp_path_factory.mktemp("demo") / "workspace"
+    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--no-serve")
+    assert result.returncode == 0, result.stderr
+    return workspace

@@ -29,7 +29,7 @@ def test_demo_session_is_valid_and_deterministic(tmp_path):
 
 def test_swatchlab_demo_runs_and_says_where_everything_is(tmp_path):
     workspace = tmp_path / "ws"
-    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--json")
+    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--json", "--no-serve")
     assert result.returncode == 0, result.stderr
     assert f"catalogue:  {workspace / 'catalog.sqlite'}" in result.stderr
     assert "[demo] ingest:" in result.stderr and "[demo] render fiber at preview:" in result.stderr
@@ -42,6 +42,12 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(tmp_path):
     renders = stages["render"]["renders"]
     assert len(renders) == 6 and {r["material"] for r in renders} == {"silk", "cotton"}
     assert all(r["spp"] == 16 and r["fibers_kept"] > 0 for r in renders)
+    assert "[demo] compare:" in result.stderr
+    comparisons = stages["compare"]["comparisons"]
+    assert len(comparisons) == 6 and {c["status"] for c in comparisons} == {"compared"}
+    assert {(a["material"], a["split"]) for a in stages["compare"]["aggregates"]} == {
+        (m, s) for m in ("silk", "cotton") for s in ("fit", "holdout")
+    }
     with Workspace(workspace) as ws:
         rows = ws.db.execute(
             "SELECT r.width, r.height, i.width, i.height, r.object_sha256 FROM renders r"

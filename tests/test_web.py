@@ -1,0 +1,182 @@
+"""The gallery over HTTP (Starlette's test client): pages, the JSON API, image serving, and its security."""
+
+import hashlib
+import json
+import os
+
+import numpy as np
+import pytest
+from conftest import REFERENCE, capture, gradient_scene, run_cli
+from starlette.testclient import TestClient
+
+from catalog import Workspace
+from ingest.dng_writer import write_dng
+from web import create_app, gallery_data
+from web.app import url_segment
+
+EVIL = "<script>alert(1)</script>"
+
+
+@pytest.fixture(scope="module")
+def client(demo_workspace):
+    return TestClient(create_app(demo_workspace))
+
+
+def sample_rows(workspace):
+    with Workspace(workspace, read_only=True) as ws:
+        return [dict(r) for r in ws.images_of_session("demo") if r["role"] == "sample"]
+
+
+def test_navigation_sessions_materials_configurations_shot_calibration(client, demo_workspace):
+    index = client.get("/")
+    assert index.status_code == 200 and 'href="/s/demo"' in index.text
+    session = client.get("/s/demo")
+    assert session.status_code == 200
+    for material in ("silk", "cotton"):
+        assert f'href="/s/demo/m/{material}"' in session.text
+    assert session.text.count('<tr class="holdout">') == 2  # one held-out row per material and model
+    material = client.get("/s/demo/m/silk")
+    assert material.status_code == 200 and material.text.count('class="card ') == 3
+    shot_id = sample_rows(demo_workspace)[0]["shot_id"]
+    shot = client.get(f"/s/demo/shot/{shot_id}")
+    assert shot.status_code == 200 and shot.text.count('class="pane-canvas"') == 2  # photo + fiber
+    assert 'src="/static/viewer.js"' in shot.text and "http" not in shot.text.split("<body>")[1].split("/static")[0]
+    calibration = client.get("/s/demo/calibration")
+    assert calibration.status_code == 200 and calibration.text.count("<tr><td>") >= 24
+    assert client.get("/s/nope").status_code == 404 and client.get("/s/demo/m/wool").status_code == 404
+    assert client.get("/s/demo/shot/999999").status_code == 404
+
+
+def test_the_api_serves_the_same_data_sorted_filtered_and_paginated(client, monkeypatch):
+    materials = client.get("/api/s/demo").json()
+    assert [m["name"] for m in materials["materials"]] == ["cotton", "silk"] and materials["models"] == ["fiber"]
+    errors = materials["materials"][0]["errors"]["fiber"]
+    assert errors["fit"]["flip"] is not None and errors["holdout"]["flip"] is not None
+    by_flip = client.get("/api/s/demo/m/silk?sort=flip&order=desc").json()
+    flips = [item["metrics"]["fiber"]["flip"] for item in by_flip["items"]]
+    assert flips == sorted(flips, reverse=True) and len(flips) == 3
+    held_out = client.get("/api/s/demo/m/silk?split=holdout").json()
+    assert {item["split"] for item in held_out["items"]} == {"holdout"} and held_out["total"] == 1
+    assert client.get("/api/s/demo/m/silk?sort=colour").status_code == 400
+    assert client.get("/api/s/demo/m/silk?page=x").status_code == 400
+    monkeypatch.setattr(gallery_data, "PAGE_SIZE", 2)
+    first, second = (client.get(f"/api/s/demo/m/silk?page={n}").json() for n in (1, 2))
+    assert (first["pages"], len(first["items"]), len(second["items"])) == (2, 2, 1)
+    assert {i["shot_id"] for i in first["items"]}.isdisjoint(i["shot_id"] for i in second["items"])
+    assert client.get("/api/sessions").json()["sessions"][0]["name"] == "demo"
+    assert len(client.get("/api/s/demo/calibration").json()["patches"]) == 24
+
+
+def test_linear_images_arrive_as_half_floats_of_the_stored_values(client, demo_workspace):
+    shot_id = sample_rows(demo_workspace)[0]["shot_id"]
+    panes = client.get(f"/api/s/demo/shot/{shot_id}").json()["panes"]
+    assert [p["key"] for p in panes] == ["photo", "fiber"] and set(panes[1]["diffs"]) == {"relative", "false_colour",
+                                                                                           "flip"}  # fmt: skip
+    with Workspace(demo_workspace, read_only=True) as ws:
+        stored = ws.objects.get(panes[1]["object"])["RGB"]
+    response = client.get(f"/objects/{panes[1]['object']}.f16")
+    assert response.status_code == 200
+    width, height = int(response.headers["X-Width"]), int(response.headers["X-Height"])
+    assert (height, width) == stored.shape[:2]
+    received = np.frombuffer(response.content, dtype="<f2").reshape(height, width, 3)
+    np.testing.assert_array_equal(received, stored.astype(np.float16))
+    thumbnail = client.get(f"/thumbs/{panes[0]['object']}.png?w=64")
+    assert thumbnail.status_code == 200 and thumbnail.content[:8] == b"\x89PNG\r\n\x1a\n"
+    assert client.get(f"/thumbs/{panes[0]['object']}.png?w=100000").status_code == 400
+
+
+def test_only_catalogued_objects_are_served_by_hash(client, demo_workspace):
+    shot_id = sample_rows(demo_workspace)[0]["shot_id"]
+    sha = client.get(f"/api/s/demo/shot/{shot_id}").json()["panes"][0]["object"]
+    attempts = [
+        "/objects/../../etc/passwd",
+        "/objects/..%2f..%2fcatalog.sqlite.f16",
+        "/objects/%2e%2e%2f%2e%2e%2fcatalog.sqlite.f16",
+        "/objects//etc/passwd.f16",
+        "/objects/%2Fetc%2Fpasswd.f16",
+        f"/objects/{sha.upper()}.f16",
+        f"/objects/{sha[:-1]}.f16",
+        f"/objects/{sha}x.f16",
+        "/objects/" + "0" * 64 + ".f16",
+        f"/thumbs/..%2f{sha}.png",
+        "/static/../catalog.sqlite",
+        "/static/%2e%2e/catalog.sqlite",
+        "/static/..%2f..%2fcatalog.sqlite",
+    ]
+    for path in attempts:
+        response = client.get(path)
+        assert response.status_code == 404, (path, response.status_code)
+        assert b"root:" not in response.content and b"SQLite format" not in response.content
+
+
+def test_a_symlink_or_a_stray_file_in_the_store_is_refused(tmp_path, demo_workspace):
+    import shutil
+
+    workspace = tmp_path / "copy"
+    shutil.copytree(demo_workspace, workspace)
+    client = TestClient(create_app(workspace))
+    shot_id = sample_rows(workspace)[0]["shot_id"]
+    sha = client.get(f"/api/s/demo/shot/{shot_id}").json()["panes"][0]["object"]
+    assert client.get(f"/objects/{sha}.f16").status_code == 200
+    with Workspace(workspace, read_only=True) as ws:
+        path = ws.objects.path(sha)
+        stray = ws.objects.path(hashlib.sha256(b"stray").hexdigest())
+    secret = tmp_path / "secret.exr"
+    shutil.copy(path, secret)
+    path.unlink()
+    os.symlink(secret, path)  # a catalogued name that now points outside the store
+    assert client.get(f"/objects/{sha}.f16").status_code == 404
+    assert client.get(f"/thumbs/{sha}.png").status_code == 404
+    stray.parent.mkdir(exist_ok=True)
+    shutil.copy(secret, stray)  # a well-named file the catalogue never stored
+    assert client.get(f"/objects/{stray.parent.name}{stray.stem}.f16").status_code == 404
+
+
+def test_names_from_manifests_are_escaped(tmp_path):
+    root = tmp_path / "session"
+    root.mkdir()
+    write_dng(root / "a.dng", capture(gradient_scene()))
+    (root / "session.toml").write_text(
+        f'name = "{EVIL}"\n[reference_exposure]\niso = {REFERENCE.iso}\nexposure_s = {REFERENCE.exposure_s}\n'
+        f"f_number = {REFERENCE.f_number}\n[apparatus]\nsample_size_m = [0.05, 0.05]\n"
+        "[camera]\nposition = [0.0, -0.3, 0.3]\ntarget = [0.0, 0.0, 0.0]\nup = [0.0, 0.0, 1.0]\nfov_deg = 20.0\n"
+        '[light]\nposition = [0.2, 0.0, 0.4]\nspectrum = "D65"\n'
+        f'[materials."{EVIL}"]\npreset = "silk"\n'
+        f'[[shots]]\nfile = "a.dng"\nrole = "sample"\nmaterial = "{EVIL}"\nsplit = "fit"\n'
+    )
+    workspace = tmp_path / "workspace"
+    assert run_cli("ingest", str(root), "--workspace", str(workspace)).returncode == 0
+    client = TestClient(create_app(workspace))
+    quoted = url_segment(EVIL)  # "/" in a name survives the server's decoding of the path
+    assert "/" not in quoted and "%" not in quoted and url_segment("demo") == "demo"
+    pages = ["/", f"/s/{quoted}", f"/s/{quoted}/m/{quoted}"]
+    with Workspace(workspace, read_only=True) as ws:
+        shot_id = ws.images_of_session(EVIL)[0]["shot_id"]
+    pages.append(f"/s/{quoted}/shot/{shot_id}")
+    for page in pages:
+        response = client.get(page)
+        assert response.status_code == 200, page
+        assert EVIL not in response.text and "&lt;script&gt;alert(1)&lt;/script&gt;" in response.text
+    assert json.loads(client.get(f"/api/s/{quoted}").text)["materials"][0]["name"] == EVIL  # JSON keeps it as data
+
+
+def test_no_route_changes_state_and_the_default_bind_is_local(client, demo_workspace):
+    before = hashlib.sha256((demo_workspace / "catalog.sqlite").read_bytes()).hexdigest()
+    shot_id = sample_rows(demo_workspace)[0]["shot_id"]
+    routes = ["/", "/s/demo", "/s/demo/m/silk", f"/s/demo/shot/{shot_id}", "/s/demo/calibration", "/api/sessions",
+              "/api/s/demo", "/api/s/demo/m/silk", f"/api/s/demo/shot/{shot_id}", "/api/s/demo/calibration"]  # fmt: skip
+    for route in routes:
+        assert client.get(route).status_code == 200, route
+        for method in ("post", "put", "delete", "patch"):
+            assert getattr(client, method)(route).status_code == 405, (method, route)
+    assert hashlib.sha256((demo_workspace / "catalog.sqlite").read_bytes()).hexdigest() == before
+    from swatchlab.cli import build_parser
+
+    assert build_parser().parse_args(["serve"]).host == "127.0.0.1"
+    assert build_parser().parse_args(["demo"]).host == "127.0.0.1"
+
+
+def test_serving_a_missing_workspace_says_what_to_do(tmp_path):
+    result = run_cli("serve", "--workspace", str(tmp_path / "none"), "--port", "0")
+    assert result.returncode == 1 and "no catalog.sqlite" in result.stderr and "swatchlab ingest" in result.stderr
+    assert not (tmp_path / "none").exists()  # nothing was created

@@ -1,0 +1,237 @@
+// The configuration viewer: linear half-float images from the server, tone-mapped here.
+// One shared state (exposure, zoom, centre, large pane, difference mode) drives every canvas.
+"use strict";
+(function () {
+  const root = document.getElementById("viewer");
+  if (!root) return;
+  const DISPLAY_REFERRED = new Set(["false_colour", "flip"]);
+  const DIFF_MODES = ["", "relative", "false_colour", "flip"];
+  const EV_STEP = 0.5;
+
+  const HALF = (function () {
+    const table = new Float32Array(65536);
+    for (let h = 0; h < 65536; h++) {
+      const sign = h & 0x8000 ? -1 : 1;
+      const exponent = (h >> 10) & 0x1f;
+      const fraction = h & 0x3ff;
+      if (exponent === 0) table[h] = sign * Math.pow(2, -14) * (fraction / 1024);
+      else if (exponent === 31) table[h] = fraction ? 0 : sign * 65504;
+      else table[h] = sign * Math.pow(2, exponent - 15) * (1 + fraction / 1024);
+    }
+    return table;
+  })();
+
+  const state = { ev: 0, zoom: 1, cx: 0, cy: 0, large: 0, diff: "" };
+  const images = new Map(); // sha -> {w, h, data: Float32Array}
+  let panes = [];
+  let width = +root.dataset.width, height = +root.dataset.height;
+  const large = document.getElementById("large");
+  const canvases = Array.from(document.querySelectorAll(".pane-canvas"));
+  const exposure = document.getElementById("exposure");
+
+  async function load(sha) {
+    if (images.has(sha)) return images.get(sha);
+    const response = await fetch(`/objects/${sha}.f16`);
+    if (!response.ok) throw new Error(`image ${sha}: ${response.status}`);
+    const w = +response.headers.get("X-Width"), h = +response.headers.get("X-Height");
+    const half = new Uint16Array(await response.arrayBuffer());
+    const data = new Float32Array(half.length);
+    for (let i = 0; i < half.length; i++) data[i] = HALF[half[i]];
+    const image = { w, h, data };
+    images.set(sha, image);
+    return image;
+  }
+
+  function srgb(v) {
+    if (!(v > 0)) return 0;
+    if (v >= 1) return 255;
+    return Math.round(255 * (v <= 0.0031308 ? 12.92 * v : 1.055 * Math.pow(v, 1 / 2.4) - 0.055));
+  }
+
+  // What pane i shows now: its image, or (difference mode, a model pane) its error image.
+  function shown(i) {
+    const pane = panes[i];
+    if (i > 0 && state.diff && pane.diffs) return { sha: pane.diffs[state.diff], display: DISPLAY_REFERRED.has(state.diff) };
+    return { sha: pane.object, display: false };
+  }
+
+  const toneMapped = new Map(); // sha|gain -> offscreen canvas
+  function offscreen(i) {
+    const { sha, display } = shown(i);
+    const image = images.get(sha);
+    if (!image) return null;
+    const gain = display ? 1 : Math.pow(2, state.ev);
+    const key = `${sha}|${gain}`;
+    if (toneMapped.has(key)) return toneMapped.get(key);
+    const canvas = document.createElement("canvas");
+    canvas.width = image.w; canvas.height = image.h;
+    const context = canvas.getContext("2d");
+    const pixels = context.createImageData(image.w, image.h);
+    const out = pixels.data, data = image.data;
+    for (let p = 0, q = 0; p < data.length; p += 3, q += 4) {
+      if (display) {
+        out[q] = Math.round(255 * Math.min(Math.max(data[p], 0), 1));
+        out[q + 1] = Math.round(255 * Math.min(Math.max(data[p + 1], 0), 1));
+        out[q + 2] = Math.round(255 * Math.min(Math.max(data[p + 2], 0), 1));
+      } else {
+        out[q] = srgb(data[p] * gain); out[q + 1] = srgb(data[p + 1] * gain); out[q + 2] = srgb(data[p + 2] * gain);
+      }
+      out[q + 3] = 255;
+    }
+    context.putImageData(pixels, 0, 0);
+    if (toneMapped.size > 64) toneMapped.clear();
+    toneMapped.set(key, canvas);
+    return canvas;
+  }
+
+  function transform(canvas) {
+    const fit = Math.min(canvas.width / width, canvas.height / height);
+    const scale = fit * state.zoom;
+    return { scale, tx: canvas.width / 2 - state.cx * scale, ty: canvas.height / 2 - state.cy * scale };
+  }
+
+  function draw(canvas, i) {
+    const context = canvas.getContext("2d");
+    context.setTransform(1, 0, 0, 1, 0, 0);
+    context.fillStyle = "#000";
+    context.fillRect(0, 0, canvas.width, canvas.height);
+    const source = offscreen(i);
+    if (source) {
+      const { scale, tx, ty } = transform(canvas);
+      context.imageSmoothingEnabled = false;
+      context.setTransform(scale, 0, 0, scale, tx, ty);
+      context.drawImage(source, 0, 0);
+    }
+    canvas.dataset.zoom = state.zoom.toFixed(4);
+    canvas.dataset.cx = state.cx.toFixed(3);
+    canvas.dataset.cy = state.cy.toFixed(3);
+  }
+
+  function redraw() {
+    canvases.forEach((canvas, i) => draw(canvas, i));
+    draw(large, state.large);
+    large.dataset.pane = panes[state.large] ? panes[state.large].key : "";
+    document.getElementById("large-label").textContent =
+      `${state.large + 1}: ${panes[state.large] ? panes[state.large].label : ""}` +
+      (state.large > 0 && state.diff ? ` (${state.diff.replace("_", " ")})` : "");
+    document.querySelectorAll(".pane").forEach((el, i) => el.classList.toggle("active", i === state.large));
+    exposure.value = state.ev;
+    document.getElementById("ev-value").textContent = `${state.ev >= 0 ? "+" : ""}${state.ev.toFixed(1)} EV`;
+    document.getElementById("diff").value = state.diff;
+    root.dataset.ev = state.ev.toFixed(2);
+    root.dataset.diff = state.diff;
+    root.dataset.ready = "1";
+  }
+
+  function setExposure(ev) { state.ev = Math.round(Math.min(16, Math.max(-16, ev)) * 10) / 10; redraw(); }
+  function setZoom(zoom) { state.zoom = Math.min(64, Math.max(0.25, zoom)); redraw(); }
+  function fit() { state.zoom = 1; state.cx = width / 2; state.cy = height / 2; redraw(); }
+
+  function autoExposure() {
+    const photo = images.get(panes[0].object);
+    const lum = [];
+    for (let p = 0; p < photo.data.length; p += 3) {
+      lum.push(0.2126 * photo.data[p] + 0.7152 * photo.data[p + 1] + 0.0722 * photo.data[p + 2]);
+    }
+    lum.sort((a, b) => a - b);
+    const level = lum[Math.floor(0.99 * (lum.length - 1))];
+    setExposure(level > 0 ? -Math.log2(level) : 0);
+  }
+
+  function imagePoint(canvas, event) {
+    const rect = canvas.getBoundingClientRect();
+    const mx = (event.clientX - rect.left) * (canvas.width / rect.width);
+    const my = (event.clientY - rect.top) * (canvas.height / rect.height);
+    const { scale, tx, ty } = transform(canvas);
+    return { mx, my, x: (mx - tx) / scale, y: (my - ty) / scale };
+  }
+
+  function readout(x, y) {
+    const px = Math.floor(x), py = Math.floor(y);
+    if (px < 0 || py < 0 || px >= width || py >= height) return;
+    const lines = [`pixel (${px}, ${py})`];
+    panes.forEach((pane, i) => {
+      const image = images.get(pane.object);
+      if (!image) return;
+      const k = 3 * (py * image.w + px);
+      const value = [0, 1, 2].map((c) => image.data[k + c].toPrecision(4)).join(", ");
+      lines.push(`${i + 1} ${pane.label}: ${value}`);
+    });
+    document.getElementById("readout").textContent = lines.join("\n");
+  }
+
+  function attach(canvas) {
+    canvas.addEventListener("wheel", (event) => {
+      event.preventDefault();
+      const before = imagePoint(canvas, event);
+      state.zoom = Math.min(64, Math.max(0.25, state.zoom * (event.deltaY < 0 ? 1.25 : 0.8)));
+      const fitScale = Math.min(canvas.width / width, canvas.height / height) * state.zoom;
+      // Keep the image point under the pointer where it was.
+      state.cx = before.x - (before.mx - canvas.width / 2) / fitScale;
+      state.cy = before.y - (before.my - canvas.height / 2) / fitScale;
+      redraw();
+    }, { passive: false });
+    let drag = null;
+    canvas.addEventListener("mousedown", (event) => { drag = { x: event.clientX, y: event.clientY }; });
+    window.addEventListener("mouseup", () => { drag = null; });
+    canvas.addEventListener("mousemove", (event) => {
+      const point = imagePoint(canvas, event);
+      readout(point.x, point.y);
+      if (!drag) return;
+      const { scale } = transform(canvas);
+      const rect = canvas.getBoundingClientRect();
+      state.cx -= ((event.clientX - drag.x) * (canvas.width / rect.width)) / scale;
+      state.cy -= ((event.clientY - drag.y) * (canvas.height / rect.height)) / scale;
+      drag = { x: event.clientX, y: event.clientY };
+      redraw();
+    });
+  }
+
+  function bind() {
+    exposure.addEventListener("input", () => setExposure(parseFloat(exposure.value)));
+    document.getElementById("ev-up").addEventListener("click", () => setExposure(state.ev + EV_STEP));
+    document.getElementById("ev-down").addEventListener("click", () => setExposure(state.ev - EV_STEP));
+    document.getElementById("ev-auto").addEventListener("click", autoExposure);
+    document.getElementById("zoom-in").addEventListener("click", () => setZoom(state.zoom * 1.5));
+    document.getElementById("zoom-out").addEventListener("click", () => setZoom(state.zoom / 1.5));
+    document.getElementById("zoom-fit").addEventListener("click", fit);
+    document.getElementById("diff").addEventListener("change", (event) => { state.diff = event.target.value; redraw(); });
+    canvases.forEach((canvas, i) => {
+      attach(canvas);
+      canvas.addEventListener("dblclick", () => { state.large = i; redraw(); });
+    });
+    attach(large);
+    document.addEventListener("keydown", (event) => {
+      const target = event.target;
+      if (target.tagName === "SELECT" || (target.tagName === "INPUT" && target.type !== "range")) return;
+      if (event.key >= "1" && event.key <= "9" && +event.key <= panes.length) { state.large = +event.key - 1; redraw(); }
+      else if (event.key === "e") setExposure(state.ev + EV_STEP);
+      else if (event.key === "E") setExposure(state.ev - EV_STEP);
+      else if (event.key === "d" || event.key === "D") {
+        state.diff = DIFF_MODES[(DIFF_MODES.indexOf(state.diff) + 1) % DIFF_MODES.length];
+        redraw();
+      } else if (event.key === "0") fit();
+    });
+  }
+
+  async function start() {
+    const response = await fetch(root.dataset.api);
+    const data = await response.json();
+    panes = data.panes;
+    width = data.width; height = data.height;
+    const wanted = new Set();
+    panes.forEach((pane) => {
+      wanted.add(pane.object);
+      if (pane.diffs) Object.values(pane.diffs).forEach((sha) => wanted.add(sha));
+    });
+    await Promise.all(Array.from(wanted, load));
+    state.cx = width / 2; state.cy = height / 2;
+    bind();
+    autoExposure();
+  }
+
+  start().catch((error) => {
+    root.dataset.error = String(error);
+    document.getElementById("readout").textContent = `could not load the images: ${error}`;
+  });
+})();
