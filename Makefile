@@ -22,3 +22,4 @@ bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/fiber_vs_hair.py
 	$(VENV)/bin/python benchmarks/calibration_vs_peers.py
 	$(VENV)/bin/python benchmarks/fit_convergence.py
+	$(VENV)/bin/python benchmarks/gallery_load.py

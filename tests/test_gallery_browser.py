@@ -132,7 +132,7 @@ def test_browse_expose_flip_compare_and_zoom(gallery, browser):
     page.mouse.move(box["x"] + box["width"] * 0.3, box["y"] + box["height"] * 0.4)
     for _ in range(3):
         page.mouse.wheel(0, -120)
-    page.wait_for_function("document.querySelector('#large').dataset.zoom > 1.5")
+    page.wait_for_function("() => document.querySelector('#large').dataset.zoom > 1.5")
     zooms = {page.get_attribute(selector, "data-zoom") for selector in
              ("#large", ".pane-canvas[data-index='0']", ".pane-canvas[data-index='1']")}  # fmt: skip
     assert len(zooms) == 1 and math.isclose(float(zooms.pop()), 1.25**3, rel_tol=1e-3)
