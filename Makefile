@@ -23,3 +23,4 @@ bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/calibration_vs_peers.py
 	$(VENV)/bin/python benchmarks/fit_convergence.py
 	$(VENV)/bin/python benchmarks/gallery_load.py
+	$(VENV)/bin/python benchmarks/model_cost.py

@@ -26,7 +26,8 @@ import numpy as np
 from configuration import Camera, Configuration, Light, SamplePlacement, Spectrum
 from render_backend.fabric_presets import PRESETS
 from render_backend.mitsuba_setup import load_mitsuba
-from render_backend.render import build_scene, fiber_shapes, quality_preset, sample_fibers
+from render_backend.model_fiber import fiber_shapes
+from render_backend.render import build_scene, quality_preset, sample_fibers
 
 RESOLUTION = (96, 72)
 

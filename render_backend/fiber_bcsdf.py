@@ -38,31 +38,31 @@ _HALF_PI = math.pi / 2
 _SQRT2 = math.sqrt(2.0)
 
 _registered: set[str] = set()
+_mixins: dict = {}
 
 
 def _luminance(c):
     return 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
 
 
-def register(mi) -> str:
-    """Register the plugin with Mitsuba for the variant now set (once per variant); returns its name."""
+def fiber_lobes(mi):
+    """The R + TT lobes for the variant now set, as a class of methods: parameter reading, value, pdf
+    and sampling in the fiber's local frame (axis +y). The BSDF here and the Volume/BCSDF phase
+    function share them (`with_fiber_lobes`)."""
     variant = mi.variant()
-    if variant in _registered:
-        return PLUGIN_NAME
+    if variant in _mixins:
+        return _mixins[variant]
     import drjit as dr
 
-    class FiberBCSDF(mi.BSDF):
-        """R + TT fiber scattering (see the module docstring); parameters as the manifest names them."""
-
-        def __init__(self, props):
-            super().__init__(props)
+    class FiberLobes:
+        def _read_parameters(self, props, plugin: str):
             defaults = {"c_r": 0.1, "beta_r_deg": 5.0, "c_tt": 0.5, "beta_tt_deg": 20.0, "gamma_tt_deg": 20.0}
             values = {}
             for name, (low, high, is_rgb) in FIBER_PARAMETER_DOMAIN.items():
                 value = props.get(name, defaults[name])
                 channels = [float(value)] if isinstance(value, float | int) else [float(v) for v in value]
                 if not all(low <= v <= high for v in channels):
-                    raise ValueError(f"{PLUGIN_NAME}: {name} = {channels} is outside its domain [{low}, {high}]")
+                    raise ValueError(f"{plugin}: {name} = {channels} is outside its domain [{low}, {high}]")
                 values[name] = (
                     mi.Color3f(channels if len(channels) == 3 else channels[0]) if is_rgb else mi.Float(channels[0])
                 )
@@ -70,17 +70,6 @@ def register(mi) -> str:
             self.beta_r_deg, self.beta_tt_deg = values["beta_r_deg"], values["beta_tt_deg"]
             self.gamma_tt_deg = values["gamma_tt_deg"]
             self._make_opaque()
-            glossy = (
-                mi.BSDFFlags.GlossyReflection
-                | mi.BSDFFlags.GlossyTransmission
-                | mi.BSDFFlags.FrontSide
-                | mi.BSDFFlags.NonSymmetric
-                | mi.BSDFFlags.Anisotropic
-            )
-            # A ray inside the fiber's tube (the TT path) passes its back side untouched, as `hair` does.
-            passthrough = mi.BSDFFlags.Null | mi.BSDFFlags.BackSide
-            self.m_components = [glossy, passthrough]
-            self.m_flags = glossy | passthrough
 
         # -- the model ------------------------------------------------------------
 
@@ -143,11 +132,10 @@ def register(mi) -> str:
             theta = mu + _SQRT2 * sigma * dr.erfinv(dr.clip(dr.fma(2.0 * u, mass, low), -1.0 + 1e-7, 1.0 - 1e-7))
             return dr.clip(theta, -_HALF_PI, _HALF_PI)
 
-        # -- the Mitsuba interface -----------------------------------------------------
-
-        def sample(self, ctx, si, sample1, sample2, active=True):
-            front = active & (si.wi.z >= 0)
-            theta_i, _, phi_i = self._angles(si.wi)
+        def _sample_local(self, wi, sample1, sample2):
+            """(wo, value, pdf) in the fiber's local frame (axis +y): the lobe by its luminance, theta by the
+            truncated Gaussian's inverse CDF, phi by the lobe's exact inverse CDF."""
+            theta_i, _, phi_i = self._angles(wi)
             beta_r, beta_tt, gamma_tt = self._widths()
             terms = self._lobe_terms(theta_i)
             choose_r = sample1 < self._lobe_probability()
@@ -163,7 +151,68 @@ def register(mi) -> str:
             sin_t, cos_t = dr.sincos(theta_o)
             sin_p, cos_p = dr.sincos(phi_o)
             wo = mi.Vector3f(cos_t * cos_p, sin_t, cos_t * sin_p)
-            value, pdf = self._lobes(si.wi, wo, terms)
+            value, pdf = self._lobes(wi, wo, terms)
+            return wo, value, pdf
+
+        def traverse(self, callback):
+            differentiable = mi.ParamFlags.Differentiable
+            callback.put("c_r", self.c_r, differentiable)
+            callback.put("beta_r_deg", self.beta_r_deg, differentiable)
+            callback.put("c_tt", self.c_tt, differentiable)
+            callback.put("beta_tt_deg", self.beta_tt_deg, differentiable)
+            callback.put("gamma_tt_deg", self.gamma_tt_deg, differentiable)
+
+        def _make_opaque(self):
+            # Parameters live in memory, not as literals in the kernel: a new value (another material,
+            # a fit's next step) then reuses the compiled kernel instead of compiling a new one.
+            dr.make_opaque(self.c_r, self.beta_r_deg, self.c_tt, self.beta_tt_deg, self.gamma_tt_deg)
+
+        def parameters_changed(self, keys):
+            self._make_opaque()
+
+    _mixins[variant] = FiberLobes
+    return FiberLobes
+
+
+def with_fiber_lobes(mi, cls):
+    """`cls` (a Mitsuba plugin class) given the lobes' methods. nanobind types take one base class
+    only, so the methods are copied onto the plugin class instead of inherited."""
+    for name, member in vars(fiber_lobes(mi)).items():
+        if not name.startswith("__"):
+            setattr(cls, name, member)
+    return cls
+
+
+def register(mi) -> str:
+    """Register the plugin with Mitsuba for the variant now set (once per variant); returns its name."""
+    variant = mi.variant()
+    if variant in _registered:
+        return PLUGIN_NAME
+    import drjit as dr
+
+    class FiberBCSDF(mi.BSDF):
+        """R + TT fiber scattering (see the module docstring); parameters as the manifest names them."""
+
+        def __init__(self, props):
+            super().__init__(props)
+            self._read_parameters(props, PLUGIN_NAME)
+            glossy = (
+                mi.BSDFFlags.GlossyReflection
+                | mi.BSDFFlags.GlossyTransmission
+                | mi.BSDFFlags.FrontSide
+                | mi.BSDFFlags.NonSymmetric
+                | mi.BSDFFlags.Anisotropic
+            )
+            # A ray inside the fiber's tube (the TT path) passes its back side untouched, as `hair` does.
+            passthrough = mi.BSDFFlags.Null | mi.BSDFFlags.BackSide
+            self.m_components = [glossy, passthrough]
+            self.m_flags = glossy | passthrough
+
+        # -- the Mitsuba interface -----------------------------------------------------
+
+        def sample(self, ctx, si, sample1, sample2, active=True):
+            front = active & (si.wi.z >= 0)
+            wo, value, pdf = self._sample_local(si.wi, sample1, sample2)
 
             bs = dr.zeros(mi.BSDFSample3f)
             bs.wo = dr.select(front, wo, -si.wi)
@@ -187,28 +236,13 @@ def register(mi) -> str:
             front = active & (si.wi.z >= 0)
             return mi.Color3f(value) & front, dr.select(front, pdf, 0.0)
 
-        def traverse(self, callback):
-            differentiable = mi.ParamFlags.Differentiable
-            callback.put("c_r", self.c_r, differentiable)
-            callback.put("beta_r_deg", self.beta_r_deg, differentiable)
-            callback.put("c_tt", self.c_tt, differentiable)
-            callback.put("beta_tt_deg", self.beta_tt_deg, differentiable)
-            callback.put("gamma_tt_deg", self.gamma_tt_deg, differentiable)
-
-        def _make_opaque(self):
-            # Parameters live in memory, not as literals in the kernel: a new value (another material,
-            # a fit's next step) then reuses the compiled kernel instead of compiling a new one.
-            dr.make_opaque(self.c_r, self.beta_r_deg, self.c_tt, self.beta_tt_deg, self.gamma_tt_deg)
-
-        def parameters_changed(self, keys):
-            self._make_opaque()
-
         def to_string(self):
             return (
                 f"FiberBCSDF[c_r={self.c_r}, beta_r_deg={self.beta_r_deg}, c_tt={self.c_tt}, "
                 f"beta_tt_deg={self.beta_tt_deg}, gamma_tt_deg={self.gamma_tt_deg}]"
             )
 
+    with_fiber_lobes(mi, FiberBCSDF)
     mi.register_bsdf(PLUGIN_NAME, lambda props: FiberBCSDF(props))
     _registered.add(variant)
     return PLUGIN_NAME

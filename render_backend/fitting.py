@@ -33,7 +33,8 @@ import numpy as np
 
 from configuration import FIBER_PARAMETER_DOMAIN, Configuration
 from render_backend import rescaling
-from render_backend.render import Quality, build_scene, fiber_shapes, move_light, quality_preset, sample_fibers
+from render_backend.model_fiber import fiber_shapes
+from render_backend.render import Quality, build_scene, move_light, quality_preset, sample_fibers
 
 PARAMETERISATIONS = ("rescaled", "raw")
 # (parameter, channel): the fit's unknowns, in this order everywhere (vectors, trajectories, plots).

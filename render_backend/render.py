@@ -2,8 +2,9 @@
 
 A scene holds only what the configuration needs: the sensor, the point light,
 and the fibers of the part of the sample that the camera sees (plus a margin
-for shadows and multiple scattering). Models register in MODELS, quality
-presets in QUALITIES; a fourth model is one builder and one line.
+for shadows and multiple scattering), as the model represents them (curves, or
+a voxel grid). Models register in `appearance_models.MODELS`, quality presets
+in QUALITIES.
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ from __future__ import annotations
 import math
 import tempfile
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,20 +25,25 @@ from render_backend.light_spectrum import VISIBLE_NM, spectral_power
 
 @dataclass(frozen=True)
 class Quality:
-    """A point on the speed/accuracy curve: samples per pixel, path depth, and share of fibers kept."""
+    """A point on the speed/accuracy curve: samples per pixel, path depth, share of fibers kept, and the
+    volume models' voxel size and densest voxel (optical depth across one voxel; denser ones are capped:
+    they are opaque either way, and Mitsuba's media take one majorant, the densest voxel's, for the
+    whole grid)."""
 
     name: str
     spp: int
     max_depth: int
     fiber_density: float
+    voxel_size_m: float
+    max_voxel_optical_depth: float | None
 
 
 QUALITIES: dict[str, Quality] = {
     q.name: q
     for q in (
-        Quality("preview", spp=16, max_depth=6, fiber_density=0.25),
-        Quality("standard", spp=64, max_depth=12, fiber_density=0.5),
-        Quality("final", spp=256, max_depth=24, fiber_density=1.0),
+        Quality("preview", spp=16, max_depth=6, fiber_density=0.25, voxel_size_m=100e-6, max_voxel_optical_depth=2.0),
+        Quality("standard", spp=64, max_depth=12, fiber_density=0.5, voxel_size_m=50e-6, max_voxel_optical_depth=4.0),
+        Quality("final", spp=256, max_depth=24, fiber_density=1.0, voxel_size_m=25e-6, max_voxel_optical_depth=8.0),
     )
 }
 
@@ -164,20 +169,6 @@ def sample_fibers(
     return fibers.rotated(sample.rotation_deg)
 
 
-def fiber_shapes(mi, fibers: Fibers, parameters: dict, folder: Path) -> dict:
-    from render_backend.fiber_bcsdf import PLUGIN_NAME, register
-
-    register(mi)
-    if fibers.count == 0:
-        return {}
-    path = fibers.write(folder / "fibers.txt", mitsuba_padding=True)
-    bsdf = {"type": PLUGIN_NAME, **{k: list(v) if isinstance(v, tuple | list) else v for k, v in parameters.items()}}
-    return {"fabric": {"type": "bsplinecurve", "filename": str(path), "bsdf": bsdf}}
-
-
-MODELS: dict[str, Callable] = {"fiber": fiber_shapes}
-
-
 def build_scene(
     mi,
     configuration: Configuration,
@@ -237,10 +228,10 @@ def render(
     Monte Carlo samples, `geometry_seed` the procedural fabric (one fabric, whatever is rendered of it).
     `cull=False` builds the whole sample (for checking that culling changes nothing visible). `scenes`, a
     dict the caller keeps across calls, lets shots that differ only in their light share one built scene."""
+    from render_backend.appearance_models import appearance_model
     from render_backend.mitsuba_setup import load_mitsuba
 
-    if model not in MODELS:
-        raise ValueError(f"model {model!r}: expected one of {', '.join(MODELS)}")
+    spec = appearance_model(model)
     if configuration.sample is None:
         raise ValueError("render: the configuration has no sample placement (a chart shot?)")
     quality = quality if isinstance(quality, Quality) else quality_preset(quality)
@@ -260,8 +251,8 @@ def render(
     else:
         fibers = sample_fibers(configuration, fabric, resolution, quality, seed=geometry_seed, cull=cull)
         with tempfile.TemporaryDirectory(prefix="swatchlab-scene-") as folder:
-            shapes = MODELS[model](mi, fibers, parameters, Path(folder))
-            scene = build_scene(mi, configuration, shapes, resolution, quality, spp // 2)
+            shapes = spec.build_shapes(mi, fibers, parameters, Path(folder), quality)
+            scene = build_scene(mi, configuration, shapes, resolution, quality, spp // 2, integrator=spec.integrator)
         if scenes is not None:
             scenes[key] = (scene, fibers)
     halves = []

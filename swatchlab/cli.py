@@ -85,21 +85,25 @@ def _ingest_stage(session_dir: Path, workspace: Workspace, args):
 
 def _render_stage(workspace: Workspace, session: str, args):
     """(exit status, the JSON report or None); prints the table unless --json."""
+    from render_backend.appearance_models import MODELS
     from render_backend.mitsuba_setup import RenderSetupError
     from swatchlab.render_jobs import RenderJobError, outcomes_to_dict, render_session
 
-    total = sum(row["role"] == "sample" for row in workspace.images_of_session(session))
+    models = list(MODELS) if args.model == "all" else [args.model]
+    total = len(models) * sum(row["role"] == "sample" for row in workspace.images_of_session(session))
+    outcomes = []
     try:
         with tqdm(total=total, unit="render", desc=f"render {args.model}", file=sys.stderr, disable=None) as bar:
-            outcomes = render_session(
-                workspace,
-                session,
-                model=args.model,
-                quality=args.quality,
-                spp=args.spp,
-                seed=args.seed,
-                on_progress=lambda outcome: bar.update(1),
-            )
+            for model in models:
+                outcomes += render_session(
+                    workspace,
+                    session,
+                    model=model,
+                    quality=args.quality,
+                    spp=args.spp,
+                    seed=args.seed,
+                    on_progress=lambda outcome: bar.update(1),
+                )
     except (RenderJobError, RenderSetupError) as error:
         print(f"render: {error}", file=sys.stderr)
         return EXIT_SOME_FAILED, None
@@ -360,7 +364,11 @@ def build_parser() -> argparse.ArgumentParser:
     ingest_options.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
 
     render_options = argparse.ArgumentParser(add_help=False)
-    render_options.add_argument("--model", choices=("fiber",), default="fiber", help="the appearance model")
+    from render_backend.appearance_models import MODELS
+
+    render_options.add_argument("--model", choices=(*MODELS, "all"), default="fiber",
+                                help="the appearance model: " + "; ".join(m.description for m in MODELS.values())
+                                + "; all: every one")  # fmt: skip
     render_options.add_argument(
         "--quality", choices=("preview", "standard", "final"), default="standard", help="spp, path depth, fiber density"
     )
@@ -380,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
         parents=[common, ingest_options, render_options],
         help="write the built-in demo session and run the pipeline on it",
     )
-    demo.set_defaults(handler=cmd_demo, quality="preview", shot=None, calibration_spp=32)
+    demo.set_defaults(handler=cmd_demo, quality="preview", shot=None, calibration_spp=32, model="all")
     demo.add_argument("--no-serve", action="store_true", help="stop after the pipeline instead of serving the gallery")
     demo.add_argument(
         "--host", default="127.0.0.1", help="the gallery's address (default 127.0.0.1: this machine only)"

@@ -83,7 +83,8 @@ def render_session(
     scenes: dict = {}  # shots under one camera share their fibers and scene; only the light moves
     for row in shots:
         spec = session.materials[row["material"]]
-        fitted = workspace.latest_fit(session_name, row["material"]) if model == "fiber" else None
+        # The volume models are built from the fiber parameters too, so a fit serves every model.
+        fitted = workspace.latest_fit(session_name, row["material"])
         parameters = json.loads(fitted["parameters"]) if fitted else material_parameters(spec)
         fit_id = fitted["id"] if fitted else None
         configuration = Configuration.from_dict(json.loads(row["configuration"]))

@@ -145,9 +145,16 @@ def run_cli(*args: str, env: dict | None = None, cwd: Path | None = None) -> sub
 
 
 @pytest.fixture(scope="session")
-def demo_workspace(tmp_path_factory) -> Path:
-    """A workspace after `swatchlab demo --no-serve`: ingested, calibrated, rendered and compared."""
-    workspace = tmp_path_factory.mktemp("demo") / "workspace"
-    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--no-serve")
+def demo_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    """`swatchlab demo --json --no-serve` run once for the whole suite: (its workspace, the process)."""
+    workspace = tmp_path_factory.mktemp("demo") / "ws"
+    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--json", "--no-serve")
+    return workspace, result
+
+
+@pytest.fixture(scope="session")
+def demo_workspace(demo_run) -> Path:
+    """A workspace after the demo: ingested, calibrated, rendered with every model and compared."""
+    workspace, result = demo_run
     assert result.returncode == 0, result.stderr
     return workspace

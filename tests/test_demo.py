@@ -27,12 +27,11 @@ def test_demo_session_is_valid_and_deterministic(tmp_path):
     assert {shot.split for shot in session.shots if shot.role == "sample"} == {"fit", "holdout"}
 
 
-def test_swatchlab_demo_runs_and_says_where_everything_is(tmp_path):
-    workspace = tmp_path / "ws"
-    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--json", "--no-serve")
+def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
+    workspace, result = demo_run
     assert result.returncode == 0, result.stderr
     assert f"catalogue:  {workspace / 'catalog.sqlite'}" in result.stderr
-    assert "[demo] ingest:" in result.stderr and "[demo] render fiber at preview:" in result.stderr
+    assert "[demo] ingest:" in result.stderr and "[demo] render all at preview:" in result.stderr
     stages = json.loads(result.stdout)
     assert {shot["status"] for shot in stages["ingest"]["shots"]} == {"ingested"}
     calibration = stages["calibrate"]
@@ -40,11 +39,14 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(tmp_path):
     assert (workspace / "demo-calibration.png").is_file()
     assert "[demo] calibrate:" in result.stderr
     renders = stages["render"]["renders"]
-    assert len(renders) == 6 and {r["material"] for r in renders} == {"silk", "cotton"}
+    from render_backend.appearance_models import MODELS
+
+    assert len(renders) == 6 * len(MODELS) and {r["material"] for r in renders} == {"silk", "cotton"}
+    assert {r["model"] for r in renders} == set(MODELS)
     assert all(r["spp"] == 16 and r["fibers_kept"] > 0 for r in renders)
     assert "[demo] compare:" in result.stderr
     comparisons = stages["compare"]["comparisons"]
-    assert len(comparisons) == 6 and {c["status"] for c in comparisons} == {"compared"}
+    assert len(comparisons) == 6 * len(MODELS) and {c["status"] for c in comparisons} == {"compared"}
     assert {(a["material"], a["split"]) for a in stages["compare"]["aggregates"]} == {
         (m, s) for m in ("silk", "cotton") for s in ("fit", "holdout")
     }
@@ -53,7 +55,7 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(tmp_path):
             "SELECT r.width, r.height, i.width, i.height, r.object_sha256 FROM renders r"
             " JOIN images i ON r.image_id = i.id"
         ).fetchall()
-        assert len(rows) == 6
+        assert len(rows) == 6 * len(MODELS)
         for render_w, render_h, image_w, image_h, sha in rows:
             assert (render_w, render_h) == (image_w, image_h)  # the photograph's own pixel grid
             image = ws.objects.get(sha)["RGB"]

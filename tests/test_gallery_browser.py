@@ -82,7 +82,9 @@ def test_browse_expose_flip_compare_and_zoom(gallery, browser):
     page.screenshot(path=str(OUTPUT / "2-material.png"), full_page=True)
     page.locator("#configurations .card").first.click()
     page.wait_for_selector('#viewer[data-ready="1"]', timeout=30000)
-    assert page.locator(".pane-canvas").count() == 2
+    from render_backend.appearance_models import MODELS
+
+    assert page.locator(".pane-canvas").count() == 1 + len(MODELS)
     page.screenshot(path=str(OUTPUT / "3-viewer.png"), full_page=True)
 
     # Exposure: +1 EV (E twice) doubles every unclipped pixel's linear value.

@@ -23,7 +23,8 @@ def test_the_render_stage_never_imports_the_catalogue():
     loaded = modules_after(
         "import render_backend.render, render_backend.fiber_bcsdf, render_backend.chart_scene, "
         "render_backend.fabric_geometry, render_backend.rescaling, render_backend.fitting, "
-        "render_backend.synthetic_targets"
+        "render_backend.synthetic_targets, render_backend.appearance_models, render_backend.voxel_grid, "
+        "render_backend.model_microflake, render_backend.sggx_phase"
     )
     assert not {"catalog", "ingest", "calib", "swatchlab"} & {name.split(".")[0] for name in loaded}
 

@@ -11,6 +11,7 @@ from starlette.testclient import TestClient
 
 from catalog import Workspace
 from ingest.dng_writer import write_dng
+from render_backend.appearance_models import MODELS
 from web import create_app, gallery_data
 from web.app import url_segment
 
@@ -34,12 +35,12 @@ def test_navigation_sessions_materials_configurations_shot_calibration(client, d
     assert session.status_code == 200
     for material in ("silk", "cotton"):
         assert f'href="/s/demo/m/{material}"' in session.text
-    assert session.text.count('<tr class="holdout">') == 2  # one held-out row per material and model
+    assert session.text.count('<tr class="holdout">') == 2 * len(MODELS)  # one held-out row per material and model
     material = client.get("/s/demo/m/silk")
     assert material.status_code == 200 and material.text.count('class="card ') == 3
     shot_id = sample_rows(demo_workspace)[0]["shot_id"]
     shot = client.get(f"/s/demo/shot/{shot_id}")
-    assert shot.status_code == 200 and shot.text.count('class="pane-canvas"') == 2  # photo + fiber
+    assert shot.status_code == 200 and shot.text.count('class="pane-canvas"') == 1 + len(MODELS)  # photo + models
     assert 'src="/static/viewer.js"' in shot.text and "http" not in shot.text.split("<body>")[1].split("/static")[0]
     calibration = client.get("/s/demo/calibration")
     assert calibration.status_code == 200 and calibration.text.count("<tr><td>") >= 24
@@ -49,7 +50,7 @@ def test_navigation_sessions_materials_configurations_shot_calibration(client, d
 
 def test_the_api_serves_the_same_data_sorted_filtered_and_paginated(client, monkeypatch):
     materials = client.get("/api/s/demo").json()
-    assert [m["name"] for m in materials["materials"]] == ["cotton", "silk"] and materials["models"] == ["fiber"]
+    assert [m["name"] for m in materials["materials"]] == ["cotton", "silk"] and materials["models"] == list(MODELS)
     errors = materials["materials"][0]["errors"]["fiber"]
     assert errors["fit"]["flip"] is not None and errors["holdout"]["flip"] is not None
     by_flip = client.get("/api/s/demo/m/silk?sort=flip&order=desc").json()
@@ -70,8 +71,8 @@ def test_the_api_serves_the_same_data_sorted_filtered_and_paginated(client, monk
 def test_linear_images_arrive_as_half_floats_of_the_stored_values(client, demo_workspace):
     shot_id = sample_rows(demo_workspace)[0]["shot_id"]
     panes = client.get(f"/api/s/demo/shot/{shot_id}").json()["panes"]
-    assert [p["key"] for p in panes] == ["photo", "fiber"] and set(panes[1]["diffs"]) == {"relative", "false_colour",
-                                                                                           "flip"}  # fmt: skip
+    assert [p["key"] for p in panes] == ["photo", *MODELS]
+    assert set(panes[1]["diffs"]) == {"relative", "false_colour", "flip"}
     with Workspace(demo_workspace, read_only=True) as ws:
         stored = ws.objects.get(panes[1]["object"])["RGB"]
     response = client.get(f"/objects/{panes[1]['object']}.f16")

@@ -1,0 +1,39 @@
+"""The appearance models a render can use, one file each; adding a model is one file and one line here.
+
+A model turns the configuration's fibers into the scene's shapes and says
+which integrator transports light through them (`path` for surfaces, `volpath`
+for media).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from render_backend import model_fiber, model_microflake
+
+
+@dataclass(frozen=True)
+class AppearanceModel:
+    name: str
+    integrator: str
+    build_shapes: Callable  # (mi, fibers, parameters, folder, quality) -> {name: shape dict}
+    description: str
+
+
+MODELS: dict[str, AppearanceModel] = {
+    m.name: m
+    for m in (
+        AppearanceModel("fiber", model_fiber.INTEGRATOR, model_fiber.fiber_shapes,
+                        "Fiber/BCSDF: explicit fibers (B-spline curves) with the R + TT fiber BCSDF"),
+        AppearanceModel("microflake", model_microflake.INTEGRATOR, model_microflake.microflake_shapes,
+                        "Volume/microflake: voxelised fibers, heterogeneous medium, fiber-like SGGX phase"),
+    )
+}  # fmt: skip
+
+
+def appearance_model(name: str) -> AppearanceModel:
+    try:
+        return MODELS[name]
+    except KeyError:
+        raise ValueError(f"model {name!r}: expected one of {', '.join(MODELS)}") from None

@@ -1,0 +1,21 @@
+"""Fiber/BCSDF: the fibers as Mitsuba B-spline curves with the R + TT fiber scattering function."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from render_backend.fabric_geometry import Fibers
+
+INTEGRATOR = "path"
+
+
+def fiber_shapes(mi, fibers: Fibers, parameters: dict, folder: Path, quality=None) -> dict:
+    """The scene's shapes: one `bsplinecurve` of all fibers with the `fiber_bcsdf` plugin."""
+    from render_backend.fiber_bcsdf import PLUGIN_NAME, register
+
+    register(mi)
+    if fibers.count == 0:
+        return {}
+    path = fibers.write(folder / "fibers.txt", mitsuba_padding=True)
+    bsdf = {"type": PLUGIN_NAME, **{k: list(v) if isinstance(v, tuple | list) else v for k, v in parameters.items()}}
+    return {"fabric": {"type": "bsplinecurve", "filename": str(path), "bsdf": bsdf}}
