@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from render_backend import model_fiber, model_microflake
+from render_backend import model_fiber, model_microflake, model_volume_bcsdf
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,8 @@ MODELS: dict[str, AppearanceModel] = {
     for m in (
         AppearanceModel("fiber", model_fiber.INTEGRATOR, model_fiber.fiber_shapes,
                         "Fiber/BCSDF: explicit fibers (B-spline curves) with the R + TT fiber BCSDF"),
+        AppearanceModel("volume-bcsdf", model_volume_bcsdf.INTEGRATOR, model_volume_bcsdf.volume_bcsdf_shapes,
+                        "Volume/BCSDF: voxelised fibers, heterogeneous medium, the fiber BCSDF as phase function"),
         AppearanceModel("microflake", model_microflake.INTEGRATOR, model_microflake.microflake_shapes,
                         "Volume/microflake: voxelised fibers, heterogeneous medium, fiber-like SGGX phase"),
     )

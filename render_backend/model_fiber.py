@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from render_backend.fabric_geometry import Fibers
+from render_backend.scene_units import to_scene
 
 INTEGRATOR = "path"
 
@@ -16,6 +17,7 @@ def fiber_shapes(mi, fibers: Fibers, parameters: dict, folder: Path, quality=Non
     register(mi)
     if fibers.count == 0:
         return {}
-    path = fibers.write(folder / "fibers.txt", mitsuba_padding=True)
+    scaled = Fibers(to_scene(fibers.points), to_scene(fibers.radii), fibers.offsets)
+    path = scaled.write(folder / "fibers.txt", mitsuba_padding=True)
     bsdf = {"type": PLUGIN_NAME, **{k: list(v) if isinstance(v, tuple | list) else v for k, v in parameters.items()}}
     return {"fabric": {"type": "bsplinecurve", "filename": str(path), "bsdf": bsdf}}

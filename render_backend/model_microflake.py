@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from render_backend.fabric_geometry import Fibers
+from render_backend.scene_units import to_scene
 from render_backend.voxel_grid import VoxelGrid, voxelise
 
 INTEGRATOR = "volpath"
@@ -38,7 +39,7 @@ def single_scattering_albedo(parameters: dict) -> list[float]:
 
 def grid_transforms(mi, grid: VoxelGrid):
     """(the unit-cube-to-world transform of the grid volumes, the [-1, 1]^3 cube's to_world)."""
-    lo, size = grid.origin, grid.extent_m
+    lo, size = to_scene(grid.origin), to_scene(grid.extent_m)
     unit = mi.ScalarTransform4f().translate(lo.tolist()).scale(size.tolist())
     cube = mi.ScalarTransform4f().translate((lo + size / 2).tolist()).scale((size / 2).tolist())
     return unit, cube
@@ -48,7 +49,7 @@ def medium_shape(mi, grid: VoxelGrid, phase: dict, albedo: list[float], *, sigma
     """A cube holding the grid as a heterogeneous medium with `phase` (its S or other volumes use the
     same unit transform); a null surface, so only the medium scatters."""
     unit, cube = grid_transforms(mi, grid)
-    sigma_t = grid.sigma_t if sigma_t_grid is None else sigma_t_grid
+    sigma_t = (grid.sigma_t if sigma_t_grid is None else sigma_t_grid) / np.float32(to_scene(1.0))  # 1/m to 1/mm
     medium = {
         "type": "heterogeneous",
         "sigma_t": {"type": "gridvolume", "grid": mi.VolumeGrid(np.ascontiguousarray(sigma_t[..., None])),

@@ -21,6 +21,7 @@ from configuration import Configuration, Light, Spectrum
 from render_backend.fabric_geometry import Fibers, Region, generate_fabric, load_fibers
 from render_backend.fabric_presets import preset
 from render_backend.light_spectrum import VISIBLE_NM, spectral_power
+from render_backend.scene_units import intensity_to_scene, to_scene
 
 
 @dataclass(frozen=True)
@@ -137,8 +138,8 @@ def light_intensity(light: Light) -> list[float]:
 def move_light(mi, scene, light: Light) -> None:
     """Put a built scene's point light where (and as bright as) `light` says; the kernels stay compiled."""
     values = mi.traverse(scene)
-    values["light.position"] = mi.Point3f(light.position)
-    values["light.intensity.value"] = mi.Color3f(light_intensity(light))
+    values["light.position"] = mi.Point3f([to_scene(v) for v in light.position])
+    values["light.intensity.value"] = mi.Color3f([intensity_to_scene(v) for v in light_intensity(light)])
     values.update()
 
 
@@ -179,9 +180,11 @@ def build_scene(
     *,
     integrator: str = "path",
 ):
-    """The Mitsuba scene of a configuration: its camera, its point light, `shapes`. A fit passes
-    `integrator="prb"` (path replay backpropagation: the same estimator, with gradients)."""
+    """The Mitsuba scene of a configuration: its camera, its point light, `shapes` (already in scene
+    units, millimetres: `scene_units`). A fit passes `integrator="prb"` (path replay backpropagation:
+    the same estimator, with gradients)."""
     camera, light = configuration.camera, configuration.light
+    origin, target = [to_scene(v) for v in camera.position], [to_scene(v) for v in camera.target]
     scene = {
         "type": "scene",
         "integrator": {"type": integrator, "max_depth": quality.max_depth},
@@ -189,7 +192,7 @@ def build_scene(
             "type": "perspective",
             "fov": camera.fov_deg,
             "fov_axis": "x",
-            "to_world": mi.ScalarTransform4f().look_at(origin=camera.position, target=camera.target, up=camera.up),
+            "to_world": mi.ScalarTransform4f().look_at(origin=origin, target=target, up=camera.up),
             "film": {
                 "type": "hdrfilm",
                 "width": resolution[0],
@@ -201,8 +204,8 @@ def build_scene(
         },
         "light": {
             "type": "point",
-            "position": list(light.position),
-            "intensity": {"type": "rgb", "value": light_intensity(light)},
+            "position": [to_scene(v) for v in light.position],
+            "intensity": {"type": "rgb", "value": [intensity_to_scene(v) for v in light_intensity(light)]},
         },
         **shapes,
     }

@@ -363,19 +363,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ingest_options.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
 
-    render_options = argparse.ArgumentParser(add_help=False)
     from render_backend.appearance_models import MODELS
 
-    render_options.add_argument("--model", choices=(*MODELS, "all"), default="fiber",
-                                help="the appearance model: " + "; ".join(m.description for m in MODELS.values())
-                                + "; all: every one")  # fmt: skip
-    render_options.add_argument(
-        "--quality", choices=("preview", "standard", "final"), default="standard", help="spp, path depth, fiber density"
-    )
-    render_options.add_argument(
-        "--spp", type=_positive_int, default=None, help="samples per pixel (overrides --quality)"
-    )
-    render_options.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (renders are deterministic)")
+    def render_options(model: str, quality: str) -> argparse.ArgumentParser:
+        """A fresh parent parser per command: argparse parents share their actions, so one command's
+        set_defaults would change another's defaults."""
+        options = argparse.ArgumentParser(add_help=False)
+        options.add_argument("--model", choices=(*MODELS, "all"), default=model,
+                             help=f"the appearance model (default {model}): "
+                             + "; ".join(m.description for m in MODELS.values()) + "; all: every one")  # fmt: skip
+        options.add_argument("--quality", choices=("preview", "standard", "final"), default=quality,
+                             help=f"spp, path depth, fiber density, voxel size (default {quality})")  # fmt: skip
+        options.add_argument("--spp", type=_positive_int, default=None, help="samples per pixel (overrides --quality)")
+        options.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (renders are deterministic)")
+        return options
+
     parser = argparse.ArgumentParser(prog="swatchlab", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     ingest = commands.add_parser(
@@ -385,10 +387,10 @@ def build_parser() -> argparse.ArgumentParser:
     ingest.set_defaults(handler=cmd_ingest)
     demo = commands.add_parser(
         "demo",
-        parents=[common, ingest_options, render_options],
+        parents=[common, ingest_options, render_options("all", "preview")],
         help="write the built-in demo session and run the pipeline on it",
     )
-    demo.set_defaults(handler=cmd_demo, quality="preview", shot=None, calibration_spp=32, model="all")
+    demo.set_defaults(handler=cmd_demo, shot=None, calibration_spp=32)
     demo.add_argument("--no-serve", action="store_true", help="stop after the pipeline instead of serving the gallery")
     demo.add_argument(
         "--host", default="127.0.0.1", help="the gallery's address (default 127.0.0.1: this machine only)"
@@ -408,7 +410,7 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_argument("--json", action="store_true", help="print one JSON object instead of the report")
     calibrate.set_defaults(handler=cmd_calibrate)
     render = commands.add_parser(
-        "render", parents=[common, render_options], help="render every sample shot's configuration"
+        "render", parents=[common, render_options("fiber", "standard")], help="render every sample shot's configuration"
     )
     render.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
     render.add_argument("--json", action="store_true", help="print one JSON object instead of a table")

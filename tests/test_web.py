@@ -175,6 +175,9 @@ def test_no_route_changes_state_and_the_default_bind_is_local(client, demo_works
 
     assert build_parser().parse_args(["serve"]).host == "127.0.0.1"
     assert build_parser().parse_args(["demo"]).host == "127.0.0.1"
+    # Each command keeps its own render defaults (argparse parents share actions; demo's once leaked).
+    render, demo = build_parser().parse_args(["render", "s"]), build_parser().parse_args(["demo"])
+    assert (render.model, render.quality, demo.model, demo.quality) == ("fiber", "standard", "all", "preview")
 
 
 def test_serving_a_missing_workspace_says_what_to_do(tmp_path):

@@ -1,0 +1,44 @@
+"""Volume/BCSDF: the fibers voxelised into a heterogeneous medium whose phase function is the fiber BCSDF.
+
+The grid is the microflake model's (`voxel_grid.voxelise` at the quality's
+voxel size, the same optical-depth cap); the phase function is
+`bcsdf_phase.fiber_bcsdf_phase` with the material's fiber parameters, which
+carries the directional albedo itself, so the medium's albedo is 1.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from render_backend.fabric_geometry import Fibers
+from render_backend.model_microflake import capped_sigma_t, grid_transforms, medium_shape
+from render_backend.voxel_grid import VoxelGrid, voxelise
+
+INTEGRATOR = "volpath"
+
+
+def volume_bcsdf_shapes(mi, fibers: Fibers, parameters: dict, folder: Path, quality) -> dict:
+    """The scene's shapes: the fibers' voxel grid as a medium with the BCSDF phase function."""
+    if fibers.count == 0:
+        return {}
+    grid = voxelise(fibers, quality.voxel_size_m)
+    return {
+        "fabric_volume": volume_bcsdf_medium(mi, grid, parameters, max_optical_depth=quality.max_voxel_optical_depth)
+    }
+
+
+def volume_bcsdf_medium(mi, grid: VoxelGrid, parameters: dict, *, max_optical_depth: float | None = None) -> dict:
+    """The medium shape of a grid (voxelised fibers or a scan) with these fiber parameters."""
+    from render_backend.bcsdf_phase import PLUGIN_NAME, register
+
+    if grid.occupied == 0:
+        raise ValueError("volume-bcsdf: the voxel grid is empty (no fiber crosses it)")
+    register(mi)
+    unit, _ = grid_transforms(mi, grid)
+    orientation = mi.VolumeGrid(np.ascontiguousarray(grid.orientation))
+    fiber = {k: list(v) if isinstance(v, tuple | list) else v for k, v in parameters.items()}
+    phase = {"type": PLUGIN_NAME, **fiber,
+             "orientation": {"type": "gridvolume", "grid": orientation, "filter_type": "nearest", "to_world": unit}}  # fmt: skip
+    return medium_shape(mi, grid, phase, [1.0, 1.0, 1.0], sigma_t_grid=capped_sigma_t(grid, max_optical_depth))
