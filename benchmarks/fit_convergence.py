@@ -19,28 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from render_backend.fabric_presets import PRESETS
-from render_backend.fitting import FitSettings, FitTarget, fit, parameter_error
-from render_backend.synthetic_targets import synthetic_targets
+from render_backend.fitting import FitSettings, fit, parameter_error
+from render_backend.synthetic_targets import KNOWN_PARAMETERS, synthetic_targets
 
-TRUTH = {
-    "c_r": (0.15, 0.12, 0.1),
-    "beta_r_deg": 4.0,
-    "c_tt": (0.7, 0.5, 0.3),
-    "beta_tt_deg": 25.0,
-    "gamma_tt_deg": 15.0,
-}
 # name -> (spp per step, fit width); the targets render at 32 x 24
 QUALITIES = {"4 spp, 16 x 12": (4, 16), "4 spp, 32 x 24": (4, 32), "16 spp, 32 x 24": (16, 32)}
-
-
-def box_averaged(target: FitTarget, width: int) -> FitTarget:
-    factor = target.image.shape[1] // width
-    if factor == 1:
-        return target
-    h, w = target.image.shape[0] // factor, target.image.shape[1] // factor
-    image = target.image[: h * factor, : w * factor].reshape(h, factor, w, factor, 3).mean(axis=(1, 3))
-    weight = target.weight[: h * factor, : w * factor].reshape(h, factor, w, factor).min(axis=(1, 3))
-    return FitTarget(target.configuration, image, weight, name=target.name)
 
 
 def main() -> None:
@@ -50,19 +33,22 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("benchmarks/out"))
     args = parser.parse_args()
     start = dict(PRESETS["cotton"].parameters)
-    targets = synthetic_targets(TRUTH, "cotton", resolution=(32, 24), spp=1024)
+    targets = synthetic_targets(KNOWN_PARAMETERS, "cotton", resolution=(32, 24), spp=1024)
     runs = {}
     for name, (spp, width) in QUALITIES.items():
         settings = FitSettings(iterations=args.iterations, learning_rate=args.learning_rate, spp=spp)
         fit(
-            [box_averaged(t, width) for t in targets[:1]], "cotton", start, FitSettings(iterations=1, spp=spp)
+            [t.box_averaged(t.image.shape[1] // width) for t in targets[:1]],
+            "cotton",
+            start,
+            FitSettings(iterations=1, spp=spp),
         )  # warm-up
-        result = fit([box_averaged(t, width) for t in targets], "cotton", start, settings)
-        errors = np.array([parameter_error(step.parameters, TRUTH) for step in result.steps])
+        result = fit([t.box_averaged(t.image.shape[1] // width) for t in targets], "cotton", start, settings)
+        errors = np.array([parameter_error(step.parameters, KNOWN_PARAMETERS) for step in result.steps])
         seconds = np.array([step.seconds for step in result.steps])
         runs[name] = (result, errors, seconds)
         within = next((k for k, e in enumerate(errors.max(axis=1)) if e < 0.1), None)
-        final = parameter_error(result.parameters, TRUTH)
+        final = parameter_error(result.parameters, KNOWN_PARAMETERS)
         print(f"{name:16s}  {result.seconds:6.1f} s  {result.seconds / args.iterations:5.2f} s/step  worst error "
               f"{final.max():.3f}  mean {final.mean():.3f}  all within 0.1 at step {within}")  # fmt: skip
     import matplotlib

@@ -16,6 +16,7 @@ from configuration.materials import (
     FIBER_PARAMETER_DOMAIN,
     MATERIAL_PRESETS,
     MaterialSpec,
+    parameters_as_lists,
 )
 
 __all__ = [
@@ -28,4 +29,5 @@ __all__ = [
     "MaterialSpec",
     "SamplePlacement",
     "Spectrum",
+    "parameters_as_lists",
 ]

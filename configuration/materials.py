@@ -28,3 +28,8 @@ class MaterialSpec:
     preset: str | None = None
     geometry_file: str | None = None
     parameters: dict = field(default_factory=dict)
+
+
+def parameters_as_lists(parameters: dict) -> dict:
+    """Fiber parameters with RGB tuples as lists: the form JSON and Mitsuba's plugin dicts take."""
+    return {k: list(v) if isinstance(v, tuple | list) else v for k, v in parameters.items()}

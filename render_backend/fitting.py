@@ -73,6 +73,24 @@ class FitTarget:
     def resolution(self) -> tuple[int, int]:
         return self.image.shape[1], self.image.shape[0]
 
+    def box_averaged(self, factor: int) -> FitTarget:
+        """The target at 1/`factor` of its resolution: `factor` x `factor` blocks averaged, a block's weight
+        its smallest pixel weight (a clipped or off-sample pixel must not leak into its block's average);
+        rows and columns that do not fill a block are dropped."""
+        if factor == 1:
+            return self
+        h, w = self.image.shape[0] // factor, self.image.shape[1] // factor
+        image = self.image[: h * factor, : w * factor].reshape(h, factor, w, factor, 3).mean(axis=(1, 3))
+        weight = self.weight[: h * factor, : w * factor].reshape(h, factor, w, factor).min(axis=(1, 3))
+        return FitTarget(self.configuration, image, weight, name=self.name)
+
+    def tensors(self, mi):
+        """(reference, per-channel weight, normaliser) for the loss, as Dr.Jit tensors made once per fit."""
+        reference = mi.TensorXf(np.ascontiguousarray(self.image, dtype=np.float32))
+        weight = mi.TensorXf(np.ascontiguousarray(np.repeat(self.weight[..., None], 3, axis=2), dtype=np.float32))
+        mean = float((self.image * self.weight[..., None]).sum() / (3 * self.weight.sum()))
+        return reference, weight, 3.0 * float(self.weight.sum()) * max(mean, 1e-12) ** 2
+
 
 @dataclass(frozen=True)
 class FitSettings:
@@ -205,28 +223,26 @@ class _Scenes:
                                         integrator="prb")  # fmt: skip
                 self.by_key[key] = scene
             self.keys.append(key)
+        self.tensors = [target.tensors(mi) for target in targets]
 
     def scene(self, index: int):
         return self.by_key[self.keys[index]]
 
 
-def _set_parameters(mi, scene, parameters: dict, *, gradients: bool):
+def _set_parameters(mi, scene, parameters: dict):
+    """The scene's fiber parameters set to `parameters`, each a fresh leaf with gradients on."""
     import drjit as dr
 
     values = mi.traverse(scene)
-    leaves = {}
     for name, (_, _, is_rgb) in FIBER_PARAMETER_DOMAIN.items():
-        key = f"fabric.bsdf.{name}"
         leaf = mi.Color3f(_channels(parameters[name])) if is_rgb else mi.Float(float(parameters[name]))
-        if gradients:
-            dr.enable_grad(leaf)
-        values[key] = leaf
-        leaves[name] = leaf
+        dr.enable_grad(leaf)
+        values[f"fabric.bsdf.{name}"] = leaf
     values.update()
-    return values, leaves
+    return values
 
 
-def loss_and_gradient(mi, scene, target: FitTarget, parameters: dict, *, spp: int, seed: int):
+def loss_and_gradient(mi, scene, target: FitTarget, parameters: dict, *, spp: int, seed: int, tensors=None):
     """(loss, dLoss/dvalue per slot) of one target at `parameters`.
 
     The gradient: a prb render A at `seed` and its gradient pass at another seed,
@@ -234,16 +250,13 @@ def loss_and_gradient(mi, scene, target: FitTarget, parameters: dict, *, spp: in
     The loss reported: sum w (A - T)(B - T) with B an independent plain render;
     its expectation is the squared error of the *expected* render exactly. A
     plain (A - T)^2 would add the render's variance, which grows with some
-    parameters (wide TT lobes): the reported loss would rise while the fit improves."""
+    parameters (wide TT lobes): the reported loss would rise while the fit improves. `tensors`:
+    the target's `tensors(mi)`, made once by a fit rather than uploaded again every step."""
     import drjit as dr
 
     move_light(mi, scene, target.configuration.light)
-    values, _ = _set_parameters(mi, scene, parameters, gradients=True)
-    keys = {name: f"fabric.bsdf.{name}" for name in FIBER_PARAMETER_DOMAIN}
-    reference = mi.TensorXf(np.ascontiguousarray(target.image, dtype=np.float32))
-    weight = mi.TensorXf(np.ascontiguousarray(np.repeat(target.weight[..., None], 3, axis=2), dtype=np.float32))
-    mean = float((target.image * target.weight[..., None]).sum() / (3 * target.weight.sum()))
-    norm = 3.0 * float(target.weight.sum()) * max(mean, 1e-12) ** 2
+    values = _set_parameters(mi, scene, parameters)
+    reference, weight, norm = tensors if tensors is not None else target.tensors(mi)
     with dr.suspend_grad():
         independent = mi.render(scene, seed=3 * seed + 2, spp=spp) - reference
     rendered = mi.render(scene, values, seed=3 * seed, seed_grad=3 * seed + 1, spp=spp)
@@ -252,7 +265,7 @@ def loss_and_gradient(mi, scene, target: FitTarget, parameters: dict, *, spp: in
     dr.backward(dr.sum(weight * dr.square(residual), axis=None) / norm)
     gradient = []
     for name, channel in SLOTS:
-        grad = dr.grad(values[keys[name]])
+        grad = dr.grad(values[f"fabric.bsdf.{name}"])
         gradient.append(float(grad[channel][0] if FIBER_PARAMETER_DOMAIN[name][2] else grad[0]))
     return float(unbiased.array[0]), np.array(gradient)
 
@@ -286,7 +299,8 @@ def fit(
         total, gradient = 0.0, np.zeros_like(x)
         for index, target in enumerate(targets):
             seed = settings.seed * 1_000_003 + iteration * len(targets) + index
-            loss, grad = loss_and_gradient(mi, scenes.scene(index), target, parameters, spp=settings.spp, seed=seed)
+            loss, grad = loss_and_gradient(mi, scenes.scene(index), target, parameters, spp=settings.spp, seed=seed,
+                                           tensors=scenes.tensors[index])  # fmt: skip
             total += loss / len(targets)
             gradient += grad / len(targets)
         gradient = gradient * value_derivative(x, kind)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from configuration import parameters_as_lists
 from render_backend.fabric_geometry import Fibers
 from render_backend.scene_units import to_scene
 
@@ -19,5 +20,5 @@ def fiber_shapes(mi, fibers: Fibers, parameters: dict, folder: Path, quality=Non
         return {}
     scaled = Fibers(to_scene(fibers.points), to_scene(fibers.radii), fibers.offsets)
     path = scaled.write(folder / "fibers.txt", mitsuba_padding=True)
-    bsdf = {"type": PLUGIN_NAME, **{k: list(v) if isinstance(v, tuple | list) else v for k, v in parameters.items()}}
+    bsdf = {"type": PLUGIN_NAME, **parameters_as_lists(parameters)}
     return {"fabric": {"type": "bsplinecurve", "filename": str(path), "bsdf": bsdf}}

@@ -45,19 +45,27 @@ def grid_transforms(mi, grid: VoxelGrid):
     return unit, cube
 
 
-def medium_shape(mi, grid: VoxelGrid, phase: dict, albedo: list[float], *, sigma_t_grid=None) -> dict:
-    """A cube holding the grid as a heterogeneous medium with `phase` (its S or other volumes use the
-    same unit transform); a null surface, so only the medium scatters."""
+def medium_shape(mi, grid: VoxelGrid, phase: dict, albedo: list[float], *, max_optical_depth: float | None,
+                 model: str) -> dict:  # fmt: skip
+    """A null-surfaced cube holding the grid as a heterogeneous medium: sigma_t (capped, see
+    `capped_sigma_t`) and the phase function `phase` (a plugin dict), given the grid's fiber directions
+    as its `orientation` volume. Both volume models build their media here."""
+    if grid.occupied == 0:
+        raise ValueError(f"{model}: the voxel grid is empty (no fiber crosses it)")
     unit, cube = grid_transforms(mi, grid)
-    sigma_t = (grid.sigma_t if sigma_t_grid is None else sigma_t_grid) / np.float32(to_scene(1.0))  # 1/m to 1/mm
+    sigma_t = capped_sigma_t(grid, max_optical_depth) / np.float32(to_scene(1.0))  # 1/m to 1/mm
+
+    def volume(data: np.ndarray) -> dict:
+        return {"type": "gridvolume", "grid": mi.VolumeGrid(np.ascontiguousarray(data)), "filter_type": "nearest",
+                "to_world": unit}  # fmt: skip
+
     medium = {
         "type": "heterogeneous",
-        "sigma_t": {"type": "gridvolume", "grid": mi.VolumeGrid(np.ascontiguousarray(sigma_t[..., None])),
-                    "filter_type": "nearest", "to_world": unit},
+        "sigma_t": volume(sigma_t[..., None]),
         "albedo": {"type": "rgb", "value": albedo},
-        "phase": phase,
+        "phase": {**phase, "orientation": volume(grid.orientation)},
         "scale": 1.0,
-    }  # fmt: skip
+    }
     return {"type": "cube", "to_world": cube, "bsdf": {"type": "null"}, "interior": medium}
 
 
@@ -83,15 +91,9 @@ def capped_sigma_t(grid: VoxelGrid, max_optical_depth: float | None) -> np.ndarr
 
 def microflake_medium(mi, grid: VoxelGrid, parameters: dict, *, max_optical_depth: float | None = None) -> dict:
     """The medium shape of a grid (voxelised fibers or a scan) with these fiber parameters."""
-    if grid.occupied == 0:
-        raise ValueError("microflake: the voxel grid is empty (no fiber crosses it)")
     from render_backend.sggx_phase import PLUGIN_NAME, register
 
     register(mi)
-    sigma = float(np.sin(np.radians(parameters["beta_r_deg"])))
-    unit, _ = grid_transforms(mi, grid)
-    orientation = mi.VolumeGrid(np.ascontiguousarray(grid.orientation))
-    phase = {"type": PLUGIN_NAME, "sigma": sigma,
-             "orientation": {"type": "gridvolume", "grid": orientation, "filter_type": "nearest", "to_world": unit}}  # fmt: skip
-    return medium_shape(mi, grid, phase, single_scattering_albedo(parameters),
-                        sigma_t_grid=capped_sigma_t(grid, max_optical_depth))  # fmt: skip
+    phase = {"type": PLUGIN_NAME, "sigma": float(np.sin(np.radians(parameters["beta_r_deg"])))}
+    return medium_shape(mi, grid, phase, single_scattering_albedo(parameters), max_optical_depth=max_optical_depth,
+                        model="microflake")  # fmt: skip

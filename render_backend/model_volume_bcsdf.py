@@ -10,10 +10,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
+from configuration import parameters_as_lists
 from render_backend.fabric_geometry import Fibers
-from render_backend.model_microflake import capped_sigma_t, grid_transforms, medium_shape
+from render_backend.model_microflake import medium_shape
 from render_backend.voxel_grid import VoxelGrid, voxelise
 
 INTEGRATOR = "volpath"
@@ -33,12 +32,6 @@ def volume_bcsdf_medium(mi, grid: VoxelGrid, parameters: dict, *, max_optical_de
     """The medium shape of a grid (voxelised fibers or a scan) with these fiber parameters."""
     from render_backend.bcsdf_phase import PLUGIN_NAME, register
 
-    if grid.occupied == 0:
-        raise ValueError("volume-bcsdf: the voxel grid is empty (no fiber crosses it)")
     register(mi)
-    unit, _ = grid_transforms(mi, grid)
-    orientation = mi.VolumeGrid(np.ascontiguousarray(grid.orientation))
-    fiber = {k: list(v) if isinstance(v, tuple | list) else v for k, v in parameters.items()}
-    phase = {"type": PLUGIN_NAME, **fiber,
-             "orientation": {"type": "gridvolume", "grid": orientation, "filter_type": "nearest", "to_world": unit}}  # fmt: skip
-    return medium_shape(mi, grid, phase, [1.0, 1.0, 1.0], sigma_t_grid=capped_sigma_t(grid, max_optical_depth))
+    phase = {"type": PLUGIN_NAME, **parameters_as_lists(parameters)}
+    return medium_shape(mi, grid, phase, [1.0, 1.0, 1.0], max_optical_depth=max_optical_depth, model="volume-bcsdf")

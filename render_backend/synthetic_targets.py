@@ -16,6 +16,10 @@ import numpy as np
 from configuration import Camera, Configuration, Light, SamplePlacement, Spectrum
 from render_backend.fitting import FitTarget
 
+# Fiber parameters the recovery tests and the convergence benchmark render their targets with: each
+# parameter well away from the cotton preset the fits start from.
+KNOWN_PARAMETERS = {"c_r": (0.15, 0.12, 0.1), "beta_r_deg": 4.0, "c_tt": (0.7, 0.5, 0.3), "beta_tt_deg": 25.0,
+                    "gamma_tt_deg": 15.0}  # fmt: skip
 # (camera elevation, light azimuth, light elevation) in degrees; the camera looks along +y.
 APPARATUS = (
     (60, 90, 60),

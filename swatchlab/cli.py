@@ -307,7 +307,6 @@ def cmd_demo(args) -> int:
             print(f"[demo] render {args.model} at {args.quality}: {time.perf_counter() - started:.1f} s", file=where)
         if status == EXIT_OK:
             started = time.perf_counter()
-            args.align = args.uncalibrated = False
             status, stages["compare"] = _compare_stage(workspace, session, args)
             print(f"[demo] compare: {time.perf_counter() - started:.1f} s", file=where)
         print(f"\nworkspace:  {workspace.root.resolve()}", file=where)
@@ -390,7 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
         parents=[common, ingest_options, render_options("all", "preview")],
         help="write the built-in demo session and run the pipeline on it",
     )
-    demo.set_defaults(handler=cmd_demo, shot=None, calibration_spp=32)
+    demo.set_defaults(handler=cmd_demo, shot=None, calibration_spp=32, align=False, uncalibrated=False)
     demo.add_argument("--no-serve", action="store_true", help="stop after the pipeline instead of serving the gallery")
     demo.add_argument(
         "--host", default="127.0.0.1", help="the gallery's address (default 127.0.0.1: this machine only)"

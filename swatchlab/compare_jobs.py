@@ -75,7 +75,7 @@ def compare_session(workspace: Workspace, session_name: str, *, align: bool = Fa
                 "seconds": time.perf_counter() - started,
             }  # fmt: skip
             workspace.add_comparison(record, objects)
-            found = workspace.find_comparison(render["id"], calibration_id, align)
+            found = record
         result = {"file": render["file"], "material": render["material"], "split": render["split"],
                   "model": render["model"], "status": status, "render": render["object_sha256"],
                   "shift": [found["shift_y"], found["shift_x"]], "pixels": found["pixels"],

@@ -21,27 +21,16 @@ from dataclasses import asdict
 import numpy as np
 
 from catalog import Workspace
-from catalog.workspace import EvaluationRecord, FitRecord, RenderRecord
-from configuration import Configuration
+from catalog.workspace import EvaluationRecord, FitRecord
+from configuration import Configuration, parameters_as_lists
 from ingest import parse_session
 from ingest.manifest import SPLITS
 from swatchlab.photos import calibrated_photo, session_matrix
-from swatchlab.render_jobs import RenderJobError, fabric_of, material_parameters
+from swatchlab.render_jobs import RenderJobError, fabric_of, material_parameters, render_record
 
 
 class FitJobError(ValueError):
     """The material cannot be fitted as asked; the message says why and what to do."""
-
-
-def downsample(image: np.ndarray, usable: np.ndarray, factor: int) -> tuple[np.ndarray, np.ndarray]:
-    """Box-average `factor` x `factor` blocks; a block is usable only when all its pixels are (a clipped
-    pixel must not leak into its neighbours' average). Edge rows/columns that do not fill a block go."""
-    if factor == 1:
-        return image, usable.astype(np.float64)
-    height, width = (image.shape[0] // factor) * factor, (image.shape[1] // factor) * factor
-    blocks = image[:height, :width].reshape(height // factor, factor, width // factor, factor, 3)
-    valid = usable[:height, :width].reshape(height // factor, factor, width // factor, factor)
-    return blocks.mean(axis=(1, 3)), valid.all(axis=(1, 3)).astype(np.float64)
 
 
 def image_errors(rendered, photo: np.ndarray, usable: np.ndarray) -> tuple[float, float, int]:
@@ -108,12 +97,14 @@ def fit_material(
         photos[row["id"]] = calibrated_photo(workspace, row, matrix)
     for row in fit_rows:
         image, usable = photos[row["id"]]
-        factor = max(1, math.ceil(row["width"] / max_width))
-        small, weight = downsample(image, usable, factor)
-        if not (weight > 0).any():
+        if not usable.any():
             raise FitJobError(f"shot {row['file']}: no usable pixel (the sample is out of view or all clipped)")
         configuration = Configuration.from_dict(json.loads(row["configuration"]))
-        targets.append(FitTarget(configuration, small, weight, name=row["file"]))
+        target = FitTarget(configuration, image, usable.astype(np.float64), name=row["file"])
+        small = target.box_averaged(max(1, math.ceil(row["width"] / max_width)))
+        if not (small.weight > 0).any():
+            raise FitJobError(f"shot {row['file']}: no block of usable pixels at --max-width {max_width}")
+        targets.append(small)
 
     settings = FitSettings(iterations=iterations, learning_rate=learning_rate, parameterisation=parameterisation,
                            quality=quality, spp=spp, seed=seed)  # fmt: skip
@@ -140,12 +131,7 @@ def fit_material(
                           fabric=fabric, seed=seed, scenes=scenes)  # fmt: skip
         loss, rmse, pixels = image_errors(rendered, image, usable)
         sha, size = workspace.objects.put({"RGB": rendered.image})
-        record = RenderRecord(
-            shot_id=row["shot_id"], image_id=row["id"], model="fiber", parameters=_jsonable(result.parameters),
-            quality=rendered.quality, spp=rendered.spp, seed=seed, width=row["width"], height=row["height"],
-            seconds=rendered.seconds, noise=rendered.noise, fibers_kept=rendered.fibers_kept,
-            control_points=rendered.control_points, variant=rendered.variant, object_sha256=sha, object_bytes=size,
-        )  # fmt: skip
+        record = render_record(row, rendered, sha, size, seed=seed)  # fit_id is set when the fit is stored
         evaluations.append(EvaluationRecord(render=record, split=row["split"], loss=loss, rmse=rmse, pixels=pixels))
         shot = {"file": row["file"], "split": row["split"], "loss": loss, "rmse": rmse, "pixels": pixels,
                 "render": sha, "seconds": rendered.seconds}  # fmt: skip
@@ -160,7 +146,7 @@ def fit_material(
     record = FitRecord(
         session=session_name, material=material, model="fiber",
         calibration_id=calibration_id,
-        parameters=_jsonable(result.parameters), initial=_jsonable(initial),
+        parameters=parameters_as_lists(result.parameters), initial=parameters_as_lists(initial),
         settings={**asdict(settings), "max_width": max_width, "targets": [t.name for t in targets]},
         history=history, loss=result.final_loss, iterations=iterations, seconds=fit_seconds,
         variant=result.variant, plot=str(plot),
@@ -189,7 +175,3 @@ def _mean(values: list[float]) -> float | None:
 
 def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)[:40]
-
-
-def _jsonable(parameters: dict) -> dict:
-    return {k: list(v) if isinstance(v, tuple | list) else v for k, v in parameters.items()}

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from catalog import Workspace
 from catalog.workspace import RenderRecord
-from configuration import Configuration, MaterialSpec
+from configuration import Configuration, MaterialSpec, parameters_as_lists
 from ingest import parse_session
 
 
@@ -100,27 +100,7 @@ def render_session(
             scenes=scenes,
         )
         sha, size = workspace.objects.put({"RGB": result.image})
-        workspace.add_render(
-            RenderRecord(
-                shot_id=row["shot_id"],
-                image_id=row["id"],
-                model=model,
-                parameters=_jsonable(parameters),
-                quality=result.quality,
-                spp=result.spp,
-                seed=seed,
-                width=row["width"],
-                height=row["height"],
-                seconds=result.seconds,
-                noise=result.noise,
-                fibers_kept=result.fibers_kept,
-                control_points=result.control_points,
-                variant=result.variant,
-                object_sha256=sha,
-                object_bytes=size,
-                fit_id=fit_id,
-            )
-        )
+        workspace.add_render(render_record(row, result, sha, size, seed=seed, fit_id=fit_id))
         outcome = RenderOutcome(
             file=row["file"],
             material=row["material"],
@@ -140,8 +120,27 @@ def render_session(
     return outcomes
 
 
-def _jsonable(parameters: dict) -> dict:
-    return {k: list(v) if isinstance(v, tuple | list) else v for k, v in parameters.items()}
+def render_record(row, result, sha: str, size: int, *, seed: int, fit_id: int | None = None) -> RenderRecord:
+    """The catalogue row of `result` (a `RenderResult`) of the shot image `row`, stored as object `sha`."""
+    return RenderRecord(
+        shot_id=row["shot_id"],
+        image_id=row["id"],
+        model=result.model,
+        parameters=parameters_as_lists(result.parameters),
+        quality=result.quality,
+        spp=result.spp,
+        seed=seed,
+        width=row["width"],
+        height=row["height"],
+        seconds=result.seconds,
+        noise=result.noise,
+        fibers_kept=result.fibers_kept,
+        control_points=result.control_points,
+        variant=result.variant,
+        object_sha256=sha,
+        object_bytes=size,
+        fit_id=fit_id,
+    )
 
 
 def outcomes_to_dict(session: str, outcomes: list[RenderOutcome]) -> dict:

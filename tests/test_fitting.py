@@ -22,15 +22,9 @@ from render_backend.fitting import (
     to_vector,
     value_derivative,
 )
-from render_backend.synthetic_targets import apparatus_configuration, synthetic_targets
+from render_backend.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration, synthetic_targets
 
-TRUTH = {
-    "c_r": (0.15, 0.12, 0.1),
-    "beta_r_deg": 4.0,
-    "c_tt": (0.7, 0.5, 0.3),
-    "beta_tt_deg": 25.0,
-    "gamma_tt_deg": 15.0,
-}
+TRUTH = KNOWN_PARAMETERS
 START = dict(PRESETS["cotton"].parameters)
 
 
