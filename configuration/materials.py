@@ -22,12 +22,21 @@ FIBER_PARAMETER_DOMAIN: dict[str, tuple[float, float, bool]] = {
 
 @dataclass(frozen=True)
 class MaterialSpec:
-    """A material of a session: a preset name or a geometry file, and fiber parameter overrides."""
+    """A material of a session: a preset name, a traced-fiber geometry file, or a CT scan (density and
+    orientation grids, for fibers of `fiber_radius_m`), and fiber parameter overrides. Paths are relative
+    to the session folder."""
 
     name: str
     preset: str | None = None
     geometry_file: str | None = None
     parameters: dict = field(default_factory=dict)
+    density_grid: str | None = None
+    orientation_grid: str | None = None  # None with a .npz density_grid: the orientation is in it
+    fiber_radius_m: float | None = None
+
+    @property
+    def scanned(self) -> bool:
+        return self.density_grid is not None
 
 
 def parameters_as_lists(parameters: dict) -> dict:

@@ -320,14 +320,21 @@ def _read_chart(table: dict, where: str, problems: _Problems) -> ChartPlacement 
     return ChartPlacement(center_m=center, rotation_deg=rotation, size_m=size, reference=reference, corners_px=corners)
 
 
+_GRID_SUFFIXES = (".vol", ".npz")
+
+
 def _read_material(name: str, table, where: str, root: Path, problems: _Problems) -> MaterialSpec | None:
-    fields = _Fields(table, where, ("preset", "geometry", "parameters"), problems)
+    fields = _Fields(table, where, ("preset", "geometry", "parameters", "density_grid", "orientation_grid",
+                                    "fiber_radius_m"), problems)  # fmt: skip
     preset = fields.text("preset", choices=MATERIAL_PRESETS)
     geometry = fields.text("geometry")
-    if not fields.has("preset") and not fields.has("geometry"):
-        problems.add(where, f"give a preset (one of {', '.join(MATERIAL_PRESETS)}) or a geometry file")
+    if not any(fields.has(key) for key in ("preset", "geometry", "density_grid")):
+        problems.add(where, f"give a preset (one of {', '.join(MATERIAL_PRESETS)}), a geometry file, or a density_grid")
     if geometry is not None and not (root / geometry).is_file():
         problems.add(f"{where}.geometry", f"file {geometry!r} not found in {root}")
+    density, orientation, radius = _read_scan(fields, where, root, problems)
+    if geometry is not None and density is not None:
+        problems.add(where, "give a geometry file or a density_grid, not both (traced fibers or a scan)")
     parameters = {}
     raw = fields.subtable("parameters")
     if raw is not None:
@@ -346,7 +353,32 @@ def _read_material(name: str, table, where: str, root: Path, problems: _Problems
                 value = pfields.number(key, low=low, high=high)
             if value is not None:
                 parameters[key] = value
-    return MaterialSpec(name=name, preset=preset, geometry_file=geometry, parameters=parameters)
+    return MaterialSpec(name=name, preset=preset, geometry_file=geometry, parameters=parameters,
+                        density_grid=density, orientation_grid=orientation, fiber_radius_m=radius)  # fmt: skip
+
+
+def _read_scan(fields: _Fields, where: str, root: Path, problems: _Problems):
+    """(density_grid, orientation_grid, fiber_radius_m) of a scanned material, or Nones."""
+    density = fields.text("density_grid")
+    orientation = fields.text("orientation_grid")
+    if density is None:
+        for key in ("orientation_grid", "fiber_radius_m"):
+            if fields.has(key):
+                problems.add(f"{where}.{key}", "only applies with a density_grid (a scanned material)")
+        return None, None, None
+    radius = fields.number("fiber_radius_m", required=True, low=0.0, high=1e-3, open_low=True)
+    for key, file in (("density_grid", density), ("orientation_grid", orientation)):
+        if file is None:
+            continue
+        if Path(file).suffix not in _GRID_SUFFIXES:
+            problems.add(f"{where}.{key}", f"{file!r}: expected a Mitsuba .vol grid or a .npz of NumPy arrays")
+        elif not (root / file).is_file():
+            problems.add(f"{where}.{key}", f"file {file!r} not found in {root}")
+    if density.endswith(".vol") and orientation is None:
+        problems.add(f"{where}.orientation_grid", "missing (required with a .vol density_grid: a 3-channel .vol)")
+    if density.endswith(".npz") and orientation not in (None, density):
+        problems.add(f"{where}.orientation_grid", "a .npz density_grid holds the orientation itself; leave this out")
+    return density, orientation, radius
 
 
 def _read_exposure(table, where: str, problems: _Problems, *, required: bool) -> dict:

@@ -2,7 +2,9 @@
 
 A model turns the configuration's fibers into the scene's shapes and says
 which integrator transports light through them (`path` for surfaces, `volpath`
-for media).
+for media). A model that can also render a voxel grid directly (a CT scan of
+the fabric) says so with `grid_shapes`; the fiber model cannot: it needs
+fiber curves, which a scan does not have.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ class AppearanceModel:
     integrator: str
     build_shapes: Callable  # (mi, fibers, parameters, folder, quality) -> {name: shape dict}
     description: str
+    grid_shapes: Callable | None = None  # (mi, VoxelGrid, parameters, quality) -> {name: shape dict}
 
 
 MODELS: dict[str, AppearanceModel] = {
@@ -27,9 +30,11 @@ MODELS: dict[str, AppearanceModel] = {
         AppearanceModel("fiber", model_fiber.INTEGRATOR, model_fiber.fiber_shapes,
                         "Fiber/BCSDF: explicit fibers (B-spline curves) with the R + TT fiber BCSDF"),
         AppearanceModel("volume-bcsdf", model_volume_bcsdf.INTEGRATOR, model_volume_bcsdf.volume_bcsdf_shapes,
-                        "Volume/BCSDF: voxelised fibers, heterogeneous medium, the fiber BCSDF as phase function"),
+                        "Volume/BCSDF: voxelised fibers, heterogeneous medium, the fiber BCSDF as phase function",
+                        model_volume_bcsdf.volume_bcsdf_grid_shapes),
         AppearanceModel("microflake", model_microflake.INTEGRATOR, model_microflake.microflake_shapes,
-                        "Volume/microflake: voxelised fibers, heterogeneous medium, fiber-like SGGX phase"),
+                        "Volume/microflake: voxelised fibers, heterogeneous medium, fiber-like SGGX phase",
+                        model_microflake.microflake_grid_shapes),
     )
 }  # fmt: skip
 

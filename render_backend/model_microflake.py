@@ -40,8 +40,9 @@ def single_scattering_albedo(parameters: dict) -> list[float]:
 def grid_transforms(mi, grid: VoxelGrid):
     """(the unit-cube-to-world transform of the grid volumes, the [-1, 1]^3 cube's to_world)."""
     lo, size = to_scene(grid.origin), to_scene(grid.extent_m)
-    unit = mi.ScalarTransform4f().translate(lo.tolist()).scale(size.tolist())
-    cube = mi.ScalarTransform4f().translate((lo + size / 2).tolist()).scale((size / 2).tolist())
+    turn = mi.ScalarTransform4f().rotate([0.0, 0.0, 1.0], grid.rotation_deg)
+    unit = turn @ mi.ScalarTransform4f().translate(lo.tolist()).scale(size.tolist())
+    cube = turn @ mi.ScalarTransform4f().translate((lo + size / 2).tolist()).scale((size / 2).tolist())
     return unit, cube
 
 
@@ -73,7 +74,11 @@ def microflake_shapes(mi, fibers: Fibers, parameters: dict, folder: Path, qualit
     """The scene's shapes: the fibers' voxel grid at the quality's voxel size as an SGGX medium."""
     if fibers.count == 0:
         return {}
-    grid = voxelise(fibers, quality.voxel_size_m)
+    return microflake_grid_shapes(mi, voxelise(fibers, quality.voxel_size_m), parameters, quality)
+
+
+def microflake_grid_shapes(mi, grid: VoxelGrid, parameters: dict, quality) -> dict:
+    """The scene's shapes for a grid (voxelised or scanned): the SGGX medium, capped as the quality says."""
     return {"fabric_volume": microflake_medium(mi, grid, parameters, max_optical_depth=quality.max_voxel_optical_depth)}
 
 

@@ -22,10 +22,13 @@ def volume_bcsdf_shapes(mi, fibers: Fibers, parameters: dict, folder: Path, qual
     """The scene's shapes: the fibers' voxel grid as a medium with the BCSDF phase function."""
     if fibers.count == 0:
         return {}
-    grid = voxelise(fibers, quality.voxel_size_m)
-    return {
-        "fabric_volume": volume_bcsdf_medium(mi, grid, parameters, max_optical_depth=quality.max_voxel_optical_depth)
-    }
+    return volume_bcsdf_grid_shapes(mi, voxelise(fibers, quality.voxel_size_m), parameters, quality)
+
+
+def volume_bcsdf_grid_shapes(mi, grid: VoxelGrid, parameters: dict, quality) -> dict:
+    """The scene's shapes for a grid (voxelised or scanned): the BCSDF medium, capped as the quality says."""
+    medium = volume_bcsdf_medium(mi, grid, parameters, max_optical_depth=quality.max_voxel_optical_depth)
+    return {"fabric_volume": medium}
 
 
 def volume_bcsdf_medium(mi, grid: VoxelGrid, parameters: dict, *, max_optical_depth: float | None = None) -> dict:

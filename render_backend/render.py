@@ -22,6 +22,7 @@ from render_backend.fabric_geometry import Fibers, Region, generate_fabric, load
 from render_backend.fabric_presets import preset
 from render_backend.light_spectrum import VISIBLE_NM, spectral_power
 from render_backend.scene_units import intensity_to_scene, to_scene
+from render_backend.voxel_grid import ScannedFabric, VoxelGrid
 
 
 @dataclass(frozen=True)
@@ -170,6 +171,17 @@ def sample_fibers(
     return fibers.rotated(sample.rotation_deg)
 
 
+def scanned_grid(configuration: Configuration, scan: ScannedFabric, resolution: tuple[int, int], *,
+                 cull: bool = True) -> VoxelGrid:  # fmt: skip
+    """The part of a scanned grid a configuration needs (the visible region plus a margin of four times the
+    scan's thickness, as for traced fibers), turned with the sample."""
+    grid = scan.load()
+    if cull:
+        margin = 4 * float(grid.extent_m[2]) + 1e-3
+        grid = grid.cropped(visible_region(configuration, resolution).grown(margin))
+    return grid.rotated(configuration.sample.rotation_deg)
+
+
 def build_scene(
     mi,
     configuration: Configuration,
@@ -219,7 +231,7 @@ def render(
     quality: str | Quality,
     *,
     resolution: tuple[int, int],
-    fabric: str | Path,
+    fabric: str | Path | ScannedFabric,
     seed: int = 0,
     spp: int | None = None,
     geometry_seed: int = 0,
@@ -227,17 +239,22 @@ def render(
     scenes: dict | None = None,
 ) -> RenderResult:
     """Render `configuration` with `model` ('fiber'), fiber `parameters` (manifest names), at `resolution`
-    (width, height). `fabric` is a preset name (str) or a traced-fiber file (Path). `seed` drives the
+    (width, height). `fabric` is a preset name (str), a traced-fiber file (Path), or a CT scan
+    (`ScannedFabric`: the volume models only, at the scan's own voxel size). `seed` drives the
     Monte Carlo samples, `geometry_seed` the procedural fabric (one fabric, whatever is rendered of it).
     `cull=False` builds the whole sample (for checking that culling changes nothing visible). `scenes`, a
     dict the caller keeps across calls, lets shots that differ only in their light share one built scene."""
-    from render_backend.appearance_models import appearance_model
+    from render_backend.appearance_models import MODELS, appearance_model
     from render_backend.mitsuba_setup import load_mitsuba
 
     spec = appearance_model(model)
     if configuration.sample is None:
         raise ValueError("render: the configuration has no sample placement (a chart shot?)")
     quality = quality if isinstance(quality, Quality) else quality_preset(quality)
+    scanned = isinstance(fabric, ScannedFabric)
+    if scanned and spec.grid_shapes is None:
+        able = ", ".join(name for name, m in MODELS.items() if m.grid_shapes is not None)
+        raise ValueError(f"model {model!r} needs fiber curves; a scanned grid renders with {able}")
     spp = spp or quality.spp
     if spp < 2:
         raise ValueError(f"spp {spp}: expected at least 2 (the noise estimate needs two half renders)")
@@ -252,9 +269,14 @@ def render(
         scene, fibers = scenes[key]
         move_light(mi, scene, configuration.light)
     else:
-        fibers = sample_fibers(configuration, fabric, resolution, quality, seed=geometry_seed, cull=cull)
-        with tempfile.TemporaryDirectory(prefix="swatchlab-scene-") as folder:
-            shapes = spec.build_shapes(mi, fibers, parameters, Path(folder), quality)
+        with tempfile.TemporaryDirectory(prefix="swatchlab-scene-") as folder:  # curve files live until loaded
+            if scanned:
+                fibers = None
+                grid = scanned_grid(configuration, fabric, resolution, cull=cull)
+                shapes = spec.grid_shapes(mi, grid, parameters, quality)
+            else:
+                fibers = sample_fibers(configuration, fabric, resolution, quality, seed=geometry_seed, cull=cull)
+                shapes = spec.build_shapes(mi, fibers, parameters, Path(folder), quality)
             scene = build_scene(mi, configuration, shapes, resolution, quality, spp // 2, integrator=spec.integrator)
         if scenes is not None:
             scenes[key] = (scene, fibers)
@@ -277,8 +299,8 @@ def render(
         seed=seed,
         seconds=seconds,
         noise=noise,
-        fibers_kept=fibers.count,
-        control_points=len(fibers.points),
+        fibers_kept=fibers.count if fibers else 0,
+        control_points=len(fibers.points) if fibers else 0,
         variant=mi.variant(),
         halves=(halves[0], halves[1]),
     )

@@ -18,6 +18,12 @@ models then use an isotropic phase function there (it scatters nothing anyway,
 but CT grids can hold density without a usable direction).
 
 Arrays are indexed [z, y, x] (x fastest in memory), as Mitsuba's grids are.
+
+Scanned grids (`ScannedFabric`, a material's `density_grid` in the manifest)
+are in the sample's own frame, like traced fibers: metres, the sample centred
+at the origin with its top near z = 0. A render keeps only the voxels over the
+part of the sample the camera sees (`VoxelGrid.cropped`) and turns the box
+with the sample (`VoxelGrid.rotated`); the scan keeps its own voxel size.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from render_backend.fabric_geometry import Fibers
+from render_backend.fabric_geometry import Fibers, Region
 
 _STEP_PER_VOXEL = 4
 
@@ -38,13 +44,16 @@ _STEP_PER_VOXEL = 4
 @dataclass(frozen=True)
 class VoxelGrid:
     """A box of voxels: `origin` (its min corner, m), cubic voxels of `voxel_size_m`, and per voxel
-    sigma_t (1/m at normal incidence), the fiber volume fraction, and a unit orientation (or 0)."""
+    sigma_t (1/m at normal incidence), the fiber volume fraction, and a unit orientation (or 0). The box
+    is turned by `rotation_deg` about the world's z axis (a scan on a rotated sample); orientations are
+    world directions."""
 
     origin: np.ndarray
     voxel_size_m: float
     sigma_t: np.ndarray  # (Z, Y, X) float32
     volume_fraction: np.ndarray  # (Z, Y, X) float32
     orientation: np.ndarray  # (Z, Y, X, 3) float32
+    rotation_deg: float = 0.0
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -63,6 +72,27 @@ class VoxelGrid:
     @property
     def occupied(self) -> int:
         return int((self.sigma_t > 0).sum())
+
+    def cropped(self, region: Region) -> VoxelGrid:
+        """The voxels whose x-y footprint meets `region` (the unrotated box's frame); at least one voxel
+        remains (empty when nothing overlaps), so the result is always a grid."""
+        _, y, x = self.shape
+        lo = np.floor((np.array([region.x0, region.y0]) - self.origin[:2]) / self.voxel_size_m).astype(int)
+        hi = np.ceil((np.array([region.x1, region.y1]) - self.origin[:2]) / self.voxel_size_m).astype(int)
+        x0, y0 = (int(v) for v in np.clip(lo, 0, [x - 1, y - 1]))
+        x1, y1 = (max(int(h), start + 1) for h, start in zip(np.clip(hi, 1, [x, y]), (x0, y0), strict=True))
+        window = (slice(None), slice(y0, y1), slice(x0, x1))
+        origin = self.origin + np.array([x0, y0, 0]) * self.voxel_size_m
+        return VoxelGrid(origin, self.voxel_size_m, self.sigma_t[window].copy(), self.volume_fraction[window].copy(),
+                         self.orientation[window].copy(), self.rotation_deg)  # fmt: skip
+
+    def rotated(self, rotation_deg: float) -> VoxelGrid:
+        """Turned about z with its fibers (the sample rotated on the apparatus), as `Fibers.rotated`."""
+        angle = math.radians(rotation_deg)
+        c, s = math.cos(angle), math.sin(angle)
+        turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=np.float32)
+        return VoxelGrid(self.origin, self.voxel_size_m, self.sigma_t, self.volume_fraction,
+                         np.ascontiguousarray(self.orientation @ turn.T), self.rotation_deg + rotation_deg)  # fmt: skip
 
     @classmethod
     def from_density(cls, volume_fraction: np.ndarray, orientation: np.ndarray, *, origin, voxel_size_m: float,
@@ -198,8 +228,9 @@ def read_vol(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def load_grids(density_path: str | os.PathLike, orientation_path: str | os.PathLike, *,
                fiber_radius_m: float) -> VoxelGrid:  # fmt: skip
-    """A scanned grid from files: .vol (Mitsuba) or .npy ([z, y, x] and [z, y, x, 3]; .npy carries no
-    box, so a .npz with `density`, `orientation`, `origin`, `voxel_size_m` is read too)."""
+    """A scanned grid from files: two Mitsuba .vol files (1 and 3 channels on the same box), or one .npz
+    holding `density` [z, y, x], `orientation` [z, y, x, 3], `origin` (m) and `voxel_size_m` (NumPy arrays
+    carry no box, so bare .npy files would lose where the scan lies)."""
     density_path, orientation_path = Path(density_path), Path(orientation_path)
     if density_path.suffix == ".npz":
         with np.load(density_path) as archive:
@@ -217,3 +248,20 @@ def load_grids(density_path: str | os.PathLike, orientation_path: str | os.PathL
         raise ValueError(f"{density_path}: voxels are not cubes ({sizes.tolist()} m)")
     return VoxelGrid.from_density(density[..., 0], orientation, origin=lo, voxel_size_m=float(sizes[0]),
                                   fiber_radius_m=fiber_radius_m)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ScannedFabric:
+    """A material measured as voxel grids (CT): fiber volume fraction and fiber direction per voxel, in the
+    sample's frame, from .vol files or one .npz (see `load_grids`), for fibers of `fiber_radius_m`."""
+
+    density: Path
+    orientation: Path
+    fiber_radius_m: float
+
+    def load(self) -> VoxelGrid:
+        """The grid; a file that cannot be read raises ValueError naming it."""
+        try:
+            return load_grids(self.density, self.orientation, fiber_radius_m=self.fiber_radius_m)
+        except (OSError, KeyError, ValueError) as error:
+            raise ValueError(f"scanned grid {self.density}: {error}") from error

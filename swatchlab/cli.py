@@ -91,7 +91,12 @@ def _render_stage(workspace: Workspace, session: str, args):
 
     models = list(MODELS) if args.model == "all" else [args.model]
     total = len(models) * sum(row["role"] == "sample" for row in workspace.images_of_session(session))
-    outcomes = []
+    outcomes, skipped = [], []
+
+    def skip(file: str, why: str) -> None:
+        skipped.append({"file": file, "why": why})
+        bar.update(1)
+
     try:
         with tqdm(total=total, unit="render", desc=f"render {args.model}", file=sys.stderr, disable=None) as bar:
             for model in models:
@@ -103,9 +108,15 @@ def _render_stage(workspace: Workspace, session: str, args):
                     spp=args.spp,
                     seed=args.seed,
                     on_progress=lambda outcome: bar.update(1),
+                    on_skip=skip,
                 )
     except (RenderJobError, RenderSetupError) as error:
         print(f"render: {error}", file=sys.stderr)
+        return EXIT_SOME_FAILED, None
+    for item in skipped:
+        print(f"render: skipped {item['file']}: {item['why']}", file=sys.stderr)
+    if skipped and not outcomes:
+        print("render: nothing this model can render (try --model volume-bcsdf or microflake)", file=sys.stderr)
         return EXIT_SOME_FAILED, None
     if not args.json:
         rows = [
@@ -122,7 +133,7 @@ def _render_stage(workspace: Workspace, session: str, args):
             for o in outcomes
         ]
         print(_table(rows, ["file", "material", "model", "spp", "seconds", "noise", "fibers", "render"]))
-    return EXIT_OK, outcomes_to_dict(session, outcomes)
+    return EXIT_OK, {**outcomes_to_dict(session, outcomes), "skipped": skipped}
 
 
 def _calibrate_stage(workspace: Workspace, session: str, args):

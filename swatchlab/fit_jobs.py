@@ -78,6 +78,9 @@ def fit_material(
         raise FitJobError(f"--max-width {max_width}: expected at least 4 pixels")
     quality_preset(quality)  # an unknown quality fails before anything is rendered
     spec = session.materials[material]
+    if spec.scanned:
+        raise FitJobError(f"material {material!r} is a scanned grid: the fit renders the fiber model, which needs "
+                          "fiber curves (give a preset or a traced geometry file to fit it)")  # fmt: skip
     rows = [r for r in workspace.images_of_session(session_name) if r["role"] == "sample" and r["material"] == material]
     fit_rows = [r for r in rows if r["split"] == "fit"]
     if not fit_rows:

@@ -51,8 +51,14 @@ def material_parameters(spec: MaterialSpec) -> dict:
     return base
 
 
-def fabric_of(spec: MaterialSpec, root: Path) -> str | Path:
-    """A preset name, or the traced-fiber file (a Path) of a material."""
+def fabric_of(spec: MaterialSpec, root: Path):
+    """What a material's fibers are made of, as `render` takes it: a preset name, a traced-fiber file
+    (Path), or a `ScannedFabric`."""
+    from render_backend.voxel_grid import ScannedFabric
+
+    if spec.scanned:
+        return ScannedFabric(root / spec.density_grid, root / (spec.orientation_grid or spec.density_grid),
+                             spec.fiber_radius_m)  # fmt: skip
     return root / spec.geometry_file if spec.geometry_file else spec.preset
 
 
@@ -65,9 +71,14 @@ def render_session(
     spp: int | None = None,
     seed: int = 0,
     on_progress: Callable[[RenderOutcome], None] | None = None,
+    on_skip: Callable[[str, str], None] | None = None,
 ) -> list[RenderOutcome]:
-    """Render the newest image of every sample shot of `session_name`; returns what was stored."""
+    """Render the newest image of every sample shot of `session_name`; returns what was stored. A shot
+    the model cannot render (a scanned material for the fiber model) is skipped: `on_skip(file, why)`."""
+    from render_backend.appearance_models import appearance_model
     from render_backend.render import render
+
+    model_spec = appearance_model(model)
 
     manifest = workspace.latest_manifest(session_name)
     if manifest is None:
@@ -83,6 +94,10 @@ def render_session(
     scenes: dict = {}  # shots under one camera share their fibers and scene; only the light moves
     for row in shots:
         spec = session.materials[row["material"]]
+        if spec.scanned and model_spec.grid_shapes is None:
+            if on_skip:
+                on_skip(row["file"], f"material {spec.name!r} is a scanned grid; the {model} model needs fiber curves")
+            continue
         # The volume models are built from the fiber parameters too, so a fit serves every model.
         fitted = workspace.latest_fit(session_name, row["material"])
         parameters = json.loads(fitted["parameters"]) if fitted else material_parameters(spec)
