@@ -162,6 +162,13 @@ MIGRATIONS: tuple[str, ...] = (
     );
     CREATE INDEX comparisons_by_shot ON comparisons(shot_id, model);
     """,
+    # 5 -> 6: a render's job key (the content address of its inputs: a re-run finds it) and the target
+    # noise it rendered to (NULL: a fixed spp).
+    """
+    ALTER TABLE renders ADD COLUMN job_key TEXT;
+    ALTER TABLE renders ADD COLUMN target_noise REAL;
+    CREATE INDEX renders_by_job_key ON renders(job_key);
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)

@@ -81,6 +81,8 @@ class RenderRecord:
     object_sha256: str
     object_bytes: int
     fit_id: int | None = None  # the fit whose parameters it rendered, if any
+    job_key: str | None = None  # the content address of its inputs (`swatchlab.jobs.RenderJob.key`)
+    target_noise: float | None = None  # the noise it rendered to; None: a fixed spp
 
 
 @dataclass(frozen=True)
@@ -337,8 +339,8 @@ class Workspace:
         )
         cursor = self.db.execute(
             "INSERT INTO renders(shot_id, image_id, model, parameters, quality, spp, seed, width, height, seconds,"
-            " noise, fibers_kept, control_points, variant, object_sha256, created_at, fit_id)"
-            " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            " noise, fibers_kept, control_points, variant, object_sha256, created_at, fit_id, job_key, target_noise)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (
                 record.shot_id,
                 record.image_id,
@@ -357,9 +359,27 @@ class Workspace:
                 record.object_sha256,
                 utc_now(),
                 record.fit_id if fit_id is None else fit_id,
+                record.job_key,
+                record.target_noise,
             ),
         )
         return cursor.lastrowid
+
+    def render(self, render_id: int) -> sqlite3.Row | None:
+        return self.db.execute("SELECT * FROM renders WHERE id = ?", (render_id,)).fetchone()
+
+    def newest_render(self, image_id: int, model: str) -> sqlite3.Row | None:
+        """The newest render of an image with a model (the one `latest_renders` shows), or None."""
+        return self.db.execute(
+            "SELECT * FROM renders WHERE image_id = ? AND model = ? ORDER BY id DESC LIMIT 1", (image_id, model)
+        ).fetchone()
+
+    def render_by_job_key(self, job_key: str) -> sqlite3.Row | None:
+        """The newest render of a job (any shot) whose object is still in the store, or None."""
+        for row in self.db.execute("SELECT * FROM renders WHERE job_key = ? ORDER BY id DESC", (job_key,)):
+            if self.objects.exists(row["object_sha256"]):
+                return row
+        return None
 
     # -- calibrations ----------------------------------------------------------------
 

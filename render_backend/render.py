@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from configuration import Configuration, Light, Spectrum
+from configuration.sample_region import sample_region_mask
 from render_backend.fabric_geometry import Fibers, Region, generate_fabric, load_fibers
 from render_backend.fabric_presets import preset
 from render_backend.light_spectrum import VISIBLE_NM, spectral_power
@@ -61,7 +62,7 @@ class RenderResult:
     spp: int
     seed: int
     seconds: float
-    noise: float  # relative RMS noise of the image, from two independent half-sample renders
+    noise: float  # relative RMS noise of the sample region (`relative_noise`), from the two halves
     fibers_kept: int
     control_points: int  # the scene's size: total fiber length over the control-point spacing
     variant: str
@@ -76,6 +77,29 @@ class RenderResult:
         pixels = float(usable.sum())
         product = (first.astype(np.float64) - reference) * (second.astype(np.float64) - reference)
         return float((weight * product).sum() / (3 * pixels)) if pixels else float("nan")
+
+
+TARGET_NOISE_MAX_SPP = 4096  # a target-noise render's default cap
+
+
+def _round_seed(seed: int, round_index: int, half: int) -> int:
+    """The sampler seed of one half of one round: round 0 is a plain render's (2 seed + half); later
+    rounds draw fresh sequences."""
+    return (2 * seed + half + 2 * round_index * 1_000_003) % 2**32
+
+
+def relative_noise(first: np.ndarray, second: np.ndarray, region: np.ndarray | None = None) -> float:
+    """The relative RMS noise of the mean of two independent renders, from their difference: the image's
+    per-value variance is E[(first - second)^2] / 4. Over `region` (the sample region) where it holds
+    lit pixels, else over all lit pixels; 0 for a black image."""
+    image = 0.5 * (first + second)
+    lit = image.mean(axis=2) > 0
+    pixels = lit & region if region is not None and (lit & region).any() else lit
+    mean = float(image[pixels].mean()) if pixels.any() else 0.0
+    if mean <= 0:
+        return 0.0
+    difference = first[pixels].astype(np.float64) - second[pixels]
+    return float(np.sqrt(np.mean(difference**2)) / 2 / mean)
 
 
 def quality_preset(name: str) -> Quality:
@@ -237,13 +261,21 @@ def render(
     geometry_seed: int = 0,
     cull: bool = True,
     scenes: dict | None = None,
+    target_noise: float | None = None,
+    max_spp: int | None = None,
+    max_seconds: float | None = None,
 ) -> RenderResult:
     """Render `configuration` with `model` ('fiber'), fiber `parameters` (manifest names), at `resolution`
     (width, height). `fabric` is a preset name (str), a traced-fiber file (Path), or a CT scan
     (`ScannedFabric`: the volume models only, at the scan's own voxel size). `seed` drives the
     Monte Carlo samples, `geometry_seed` the procedural fabric (one fabric, whatever is rendered of it).
     `cull=False` builds the whole sample (for checking that culling changes nothing visible). `scenes`, a
-    dict the caller keeps across calls, lets shots that differ only in their light share one built scene."""
+    dict the caller keeps across calls, lets shots that differ only in their light share one built scene.
+
+    With `target_noise` (relative RMS noise of the sample region, e.g. 0.02) it renders in rounds until
+    the estimate from the two independent halves is at or below it, or `max_spp` (default
+    TARGET_NOISE_MAX_SPP) or `max_seconds` is reached; `spp` is then the first round's. The result
+    records the noise and spp it reached."""
     from render_backend.appearance_models import MODELS, appearance_model
     from render_backend.mitsuba_setup import load_mitsuba
 
@@ -280,22 +312,34 @@ def render(
             scene = build_scene(mi, configuration, shapes, resolution, quality, spp // 2, integrator=spec.integrator)
         if scenes is not None:
             scenes[key] = (scene, fibers)
-    halves = []
-    for half in range(2):
-        image = mi.render(scene, seed=2 * seed + half, spp=spp // 2)
-        dr.sync_thread()
-        halves.append(np.array(image, dtype=np.float32))
+    region = sample_region_mask(configuration, resolution)
+    cap = max_spp or TARGET_NOISE_MAX_SPP
+    sums = [np.zeros((resolution[1], resolution[0], 3)), np.zeros((resolution[1], resolution[0], 3))]
+    per_half, done, round_index = spp // 2, 0, 0
+    while True:
+        for half in range(2):
+            image = mi.render(scene, seed=_round_seed(seed, round_index, half), spp=per_half)
+            dr.sync_thread()
+            sums[half] += per_half * np.array(image, dtype=np.float64)
+        done += per_half
+        halves = [(total / done).astype(np.float32) for total in sums]
+        noise = relative_noise(halves[0], halves[1], region)
+        if target_noise is None or noise <= target_noise or 2 * done >= cap:
+            break
+        if max_seconds is not None and time.perf_counter() - started >= max_seconds:
+            break
+        # Noise falls as 1/sqrt(spp): aim 5% past the target's spp, at most 16 times this round's total.
+        wanted = math.ceil(done * min((noise / target_noise) ** 2 * 1.05, 16.0))
+        per_half = max(1, min(wanted, cap // 2) - done)
+        round_index += 1
     image = 0.5 * (halves[0] + halves[1])
     seconds = time.perf_counter() - started
-    lit = image.mean(axis=2) > 0
-    mean = float(image[lit].mean()) if lit.any() else 0.0
-    noise = float(np.sqrt(np.mean((halves[0][lit] - halves[1][lit]) ** 2)) / 2 / mean) if mean > 0 else 0.0
     return RenderResult(
         image=np.ascontiguousarray(image),
         model=model,
         parameters=dict(parameters),
         quality=quality.name,
-        spp=2 * (spp // 2),
+        spp=2 * done,
         seed=seed,
         seconds=seconds,
         noise=noise,

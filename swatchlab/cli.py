@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -87,6 +88,7 @@ def _render_stage(workspace: Workspace, session: str, args):
     """(exit status, the JSON report or None); prints the table unless --json."""
     from render_backend.appearance_models import MODELS
     from render_backend.mitsuba_setup import RenderSetupError
+    from swatchlab.executors import executor_for
     from swatchlab.render_jobs import RenderJobError, outcomes_to_dict, render_session
 
     models = list(MODELS) if args.model == "all" else [args.model]
@@ -98,42 +100,44 @@ def _render_stage(workspace: Workspace, session: str, args):
         bar.update(1)
 
     try:
+        executor = executor_for(args.jobs, args.scheduler)
+    except (RuntimeError, ValueError) as error:
+        print(f"render: {error}", file=sys.stderr)
+        return EXIT_SOME_FAILED, None
+    try:
         with tqdm(total=total, unit="render", desc=f"render {args.model}", file=sys.stderr, disable=None) as bar:
             for model in models:
                 outcomes += render_session(
-                    workspace,
-                    session,
-                    model=model,
-                    quality=args.quality,
-                    spp=args.spp,
-                    seed=args.seed,
-                    on_progress=lambda outcome: bar.update(1),
+                    workspace, session, model=model, quality=args.quality, spp=args.spp, seed=args.seed,
+                    target_noise=args.target_noise, max_spp=args.max_spp, max_seconds=args.max_seconds,
+                    executor=executor, retries=args.retries, on_progress=lambda outcome: bar.update(1),
                     on_skip=skip,
-                )
+                )  # fmt: skip
     except (RenderJobError, RenderSetupError) as error:
         print(f"render: {error}", file=sys.stderr)
         return EXIT_SOME_FAILED, None
+    finally:
+        executor.close()
     for item in skipped:
         print(f"render: skipped {item['file']}: {item['why']}", file=sys.stderr)
     if skipped and not outcomes:
         print("render: nothing this model can render (try --model volume-bcsdf or microflake)", file=sys.stderr)
         return EXIT_SOME_FAILED, None
+    failed = [o for o in outcomes if o.status == "failed"]
+    for o in failed:
+        print(f"render: {o.file} ({o.model}) failed: {o.error}", file=sys.stderr)
     if not args.json:
         rows = [
-            [
-                o.file,
-                o.material,
-                o.model,
-                str(o.spp),
-                f"{o.seconds:.1f}",
-                f"{o.noise:.3f}",
-                str(o.fibers_kept),
-                o.render[:12],
-            ]
+            [o.file, o.material, o.model, o.status, str(o.spp or ""), f"{o.seconds:.1f}" if o.seconds else "",
+             f"{o.noise:.3f}" if o.noise is not None else "", str(o.fibers_kept or ""), (o.render or "")[:12]]
             for o in outcomes
-        ]
-        print(_table(rows, ["file", "material", "model", "spp", "seconds", "noise", "fibers", "render"]))
-    return EXIT_OK, {**outcomes_to_dict(session, outcomes), "skipped": skipped}
+        ]  # fmt: skip
+        headers = ["file", "material", "model", "status", "spp", "seconds", "noise", "fibers", "render"]
+        print(_table(rows, headers))
+        print(f"{len(outcomes) - len(failed)} of {len(outcomes)} renders done on {executor.name}"
+              f" ({executor.workers} worker{'s' if executor.workers != 1 else ''})")  # fmt: skip
+    status = EXIT_SOME_FAILED if failed else EXIT_OK
+    return status, {**outcomes_to_dict(session, outcomes), "skipped": skipped, "executor": executor.name}
 
 
 def _calibrate_stage(workspace: Workspace, session: str, args):
@@ -352,6 +356,23 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _nonnegative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument(
@@ -360,8 +381,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="workspace folder (default: $SWATCHLAB_WORKSPACE, else ./swatchlab-workspace)",
     )
+    parallel = argparse.ArgumentParser(add_help=False)
+    parallel.add_argument("--jobs", type=_positive_int, default=1, metavar="N",
+                          help="work on N at once: ingest decodes N shots in threads, render runs N worker "
+                          "processes (default 1)")  # fmt: skip
     ingest_options = argparse.ArgumentParser(add_help=False)
-    ingest_options.add_argument("--jobs", type=_positive_int, default=1, help="decode this many shots at once")
     ingest_options.add_argument(
         "--demosaic",
         choices=("half", "full"),
@@ -386,18 +410,31 @@ def build_parser() -> argparse.ArgumentParser:
                              help=f"spp, path depth, fiber density, voxel size (default {quality})")  # fmt: skip
         options.add_argument("--spp", type=_positive_int, default=None, help="samples per pixel (overrides --quality)")
         options.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (renders are deterministic)")
+        options.add_argument("--target-noise", type=_positive_float, default=None, metavar="NOISE",
+                             help="render in rounds until the sample region's relative RMS noise is at most NOISE "
+                             "(e.g. 0.02; --spp is then the first round's)")  # fmt: skip
+        options.add_argument("--max-spp", type=_positive_int, default=None,
+                             help="with --target-noise: stop at this many spp (default 4096)")  # fmt: skip
+        options.add_argument("--max-seconds", type=_positive_float, default=None,
+                             help="with --target-noise: stop a render after this long")  # fmt: skip
+        options.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
+                             help="render on a Dask cluster (see README: dask scheduler / dask worker)")  # fmt: skip
+        options.add_argument("--retries", type=_nonnegative_int, default=2,
+                             help="attempts after a job's first failure or its worker's death (default 2)")  # fmt: skip
         return options
 
     parser = argparse.ArgumentParser(prog="swatchlab", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     ingest = commands.add_parser(
-        "ingest", parents=[common, ingest_options], help="decode a capture session's raw files into the workspace"
+        "ingest",
+        parents=[common, parallel, ingest_options],
+        help="decode a capture session's raw files into the workspace",
     )
     ingest.add_argument("session_dir", metavar="SESSION_DIR", help="folder with session.toml and the raw files")
     ingest.set_defaults(handler=cmd_ingest)
     demo = commands.add_parser(
         "demo",
-        parents=[common, ingest_options, render_options("all", "preview")],
+        parents=[common, parallel, ingest_options, render_options("all", "preview")],
         help="write the built-in demo session and run the pipeline on it",
     )
     demo.set_defaults(handler=cmd_demo, shot=None, calibration_spp=32, align=False, uncalibrated=False)
@@ -420,7 +457,9 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_argument("--json", action="store_true", help="print one JSON object instead of the report")
     calibrate.set_defaults(handler=cmd_calibrate)
     render = commands.add_parser(
-        "render", parents=[common, render_options("fiber", "standard")], help="render every sample shot's configuration"
+        "render",
+        parents=[common, parallel, render_options("fiber", "standard")],
+        help="render every sample shot's configuration",
     )
     render.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
     render.add_argument("--json", action="store_true", help="print one JSON object instead of a table")

@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from catalog import Workspace
 from catalog.workspace import RenderRecord
 from configuration import Configuration, MaterialSpec, parameters_as_lists
 from ingest import parse_session
+from swatchlab.executors import DEFAULT_RETRIES, InProcess, JobFailed
+from swatchlab.jobs import RenderJob, run_render_job
 
 
 class RenderJobError(ValueError):
@@ -27,14 +29,17 @@ class RenderOutcome:
     file: str
     material: str
     model: str
-    render: str  # object sha256
-    render_path: str
-    spp: int
-    seconds: float
-    noise: float
-    fibers_kept: int
-    control_points: int
+    status: str  # rendered | reused | unchanged | failed
+    render: str | None = None  # object sha256
+    render_path: str | None = None
+    spp: int | None = None
+    seconds: float | None = None
+    noise: float | None = None
+    fibers_kept: int | None = None
+    control_points: int | None = None
     fit_id: int | None = None  # the fit whose parameters it used; None: preset and manifest
+    target_noise: float | None = None
+    error: str | None = None  # why it failed
 
 
 def material_parameters(spec: MaterialSpec) -> dict:
@@ -70,16 +75,22 @@ def render_session(
     quality: str = "preview",
     spp: int | None = None,
     seed: int = 0,
+    target_noise: float | None = None,
+    max_spp: int | None = None,
+    max_seconds: float | None = None,
+    executor=None,
+    retries: int = DEFAULT_RETRIES,
     on_progress: Callable[[RenderOutcome], None] | None = None,
     on_skip: Callable[[str, str], None] | None = None,
 ) -> list[RenderOutcome]:
-    """Render the newest image of every sample shot of `session_name`; returns what was stored. A shot
-    the model cannot render (a scanned material for the fiber model) is skipped: `on_skip(file, why)`."""
+    """Render the newest image of every sample shot of `session_name` on `executor` (in this process when
+    None); returns one outcome per shot: rendered, reused (another shot's identical job), unchanged (this
+    shot's result is already catalogued) or failed (after `retries` more attempts; the message says why).
+    A shot the model cannot render (a scanned material for the fiber model) is skipped: `on_skip(file,
+    why)`. Only this process writes the catalogue, each render as it arrives."""
     from render_backend.appearance_models import appearance_model
-    from render_backend.render import render
 
     model_spec = appearance_model(model)
-
     manifest = workspace.latest_manifest(session_name)
     if manifest is None:
         known = ", ".join(workspace.session_names()) or "none yet"
@@ -90,8 +101,7 @@ def render_session(
     shots = [row for row in workspace.images_of_session(session_name) if row["role"] == "sample"]
     if not shots:
         raise RenderJobError(f"session {session_name!r} has no ingested sample shots to render")
-    outcomes = []
-    scenes: dict = {}  # shots under one camera share their fibers and scene; only the light moves
+    planned = []  # (shot row, fit id, job, key)
     for row in shots:
         spec = session.materials[row["material"]]
         if spec.scanned and model_spec.grid_shapes is None:
@@ -101,42 +111,75 @@ def render_session(
         # The volume models are built from the fiber parameters too, so a fit serves every model.
         fitted = workspace.latest_fit(session_name, row["material"])
         parameters = json.loads(fitted["parameters"]) if fitted else material_parameters(spec)
-        fit_id = fitted["id"] if fitted else None
-        configuration = Configuration.from_dict(json.loads(row["configuration"]))
-        result = render(
-            configuration,
-            model,
-            parameters,
-            quality,
-            resolution=(row["width"], row["height"]),
-            fabric=fabric_of(spec, session.root),
-            seed=seed,
-            spp=spp,
-            scenes=scenes,
-        )
-        sha, size = workspace.objects.put({"RGB": result.image})
-        workspace.add_render(render_record(row, result, sha, size, seed=seed, fit_id=fit_id))
-        outcome = RenderOutcome(
-            file=row["file"],
-            material=row["material"],
-            model=model,
-            render=sha,
-            render_path=str(workspace.objects.path(sha)),
-            spp=result.spp,
-            seconds=result.seconds,
-            noise=result.noise,
-            fibers_kept=result.fibers_kept,
-            control_points=result.control_points,
-            fit_id=fit_id,
-        )
+        job = RenderJob(configuration=Configuration.from_dict(json.loads(row["configuration"])), model=model,
+                        parameters=parameters, quality=quality, resolution=(row["width"], row["height"]),
+                        fabric=fabric_of(spec, session.root), seed=seed, spp=spp, target_noise=target_noise,
+                        max_spp=max_spp, max_seconds=max_seconds, label=row["file"])  # fmt: skip
+        planned.append((row, fitted["id"] if fitted else None, job, job.key()))
+
+    outcomes: list[RenderOutcome] = []
+
+    def finish(outcome: RenderOutcome) -> None:
         outcomes.append(outcome)
         if on_progress:
             on_progress(outcome)
-    return outcomes
+
+    to_run: dict[str, list[int]] = {}  # job key -> indices into `planned` (identical jobs render once)
+    for index, (row, fit_id, _, key) in enumerate(planned):
+        existing = workspace.render_by_job_key(key)
+        newest = workspace.newest_render(row["id"], model)
+        if existing is not None and newest is not None and newest["id"] == existing["id"]:
+            finish(_outcome(workspace, row, existing, "unchanged"))
+        elif existing is not None:
+            record = replace(_record_of_row(workspace, existing), shot_id=row["shot_id"], image_id=row["id"],
+                             fit_id=fit_id)  # fmt: skip
+            render_id = workspace.add_render(record)
+            finish(_outcome(workspace, row, workspace.render(render_id), "reused"))
+        else:
+            to_run.setdefault(key, []).append(index)
+    keys = list(to_run)
+    jobs = [planned[to_run[key][0]][2] for key in keys]
+    own = executor is None
+    executor = executor or InProcess()
+    try:
+        for job_index, result in executor.run(run_render_job, jobs, retries=retries):
+            for position, index in enumerate(to_run[keys[job_index]]):
+                row, fit_id, job, key = planned[index]
+                if isinstance(result, JobFailed):
+                    finish(RenderOutcome(file=row["file"], material=row["material"], model=model, status="failed",
+                                         error=f"{result.error} (after {result.attempts} attempts)"))  # fmt: skip
+                    continue
+                sha, size = workspace.objects.put({"RGB": result.image})
+                record = render_record(row, result, sha, size, seed=seed, fit_id=fit_id, job_key=key)
+                render_id = workspace.add_render(record)
+                finish(_outcome(workspace, row, workspace.render(render_id), "rendered" if position == 0 else "reused"))
+    finally:
+        if own:
+            executor.close()
+    order = {row["file"]: i for i, row in enumerate(shots)}
+    return sorted(outcomes, key=lambda o: order[o.file])
 
 
-def render_record(row, result, sha: str, size: int, *, seed: int, fit_id: int | None = None) -> RenderRecord:
-    """The catalogue row of `result` (a `RenderResult`) of the shot image `row`, stored as object `sha`."""
+def _outcome(workspace: Workspace, shot, render, status: str) -> RenderOutcome:
+    return RenderOutcome(file=shot["file"], material=shot["material"], model=render["model"], status=status,
+                         render=render["object_sha256"], render_path=str(workspace.objects.path(render["object_sha256"])),
+                         spp=render["spp"], seconds=render["seconds"], noise=render["noise"],
+                         fibers_kept=render["fibers_kept"], control_points=render["control_points"],
+                         fit_id=render["fit_id"], target_noise=render["target_noise"])  # fmt: skip
+
+
+def _record_of_row(workspace: Workspace, row) -> RenderRecord:
+    """A catalogued render as a record (to catalogue the same object for another shot)."""
+    values = {name: row[name] for name in RenderRecord.__dataclass_fields__ if name != "object_bytes"}
+    values["parameters"] = json.loads(values["parameters"])
+    size = workspace.objects.path(row["object_sha256"]).stat().st_size
+    return RenderRecord(**values, object_bytes=size)
+
+
+def render_record(row, result, sha: str, size: int, *, seed: int, fit_id: int | None = None,
+                  job_key: str | None = None) -> RenderRecord:  # fmt: skip
+    """The catalogue row of `result` (a `RenderResult` or `RenderJobResult`) of the shot image `row`, stored
+    as object `sha`."""
     return RenderRecord(
         shot_id=row["shot_id"],
         image_id=row["id"],
@@ -155,6 +198,8 @@ def render_record(row, result, sha: str, size: int, *, seed: int, fit_id: int | 
         object_sha256=sha,
         object_bytes=size,
         fit_id=fit_id,
+        job_key=job_key,
+        target_noise=getattr(result, "target_noise", None),
     )
 
 

@@ -1,0 +1,172 @@
+"""Where jobs run: in this process, a local process pool (`--jobs N`), or a Dask cluster (`--scheduler`).
+
+Every executor runs a pure function over a list of jobs and yields
+`(index, result)` as each finishes, in any order, to the caller (the
+coordinator, which alone writes the catalogue). A job that raises, or whose
+worker dies, is tried again up to `retries` more times; after that it yields a
+`JobFailed` with the last error, and the other jobs go on.
+
+- `InProcess`: one after another here (the default; nothing to set up).
+- `LocalPool(n)`: n spawned worker processes (fork is unsafe with Dr.Jit's
+  threads), each with its own Dr.Jit thread pool of max(2, cores / n) threads.
+  A worker that dies breaks Python's pool: the pool is rebuilt and every job
+  that was in flight counts one attempt.
+- `DaskCluster(address)`: `distributed.Client(address)`. Jobs ask for one
+  `render` resource when the workers offer it (start them with
+  `--resources render=1`), so a worker runs one render at a time whatever its
+  thread count. Dask re-runs a job on another worker when its worker dies (up
+  to the scheduler's `allowed-failures`); `retries` covers jobs that raise.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import traceback
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+
+DEFAULT_RETRIES = 2
+
+
+@dataclass(frozen=True)
+class JobFailed:
+    """A job that failed every attempt: its last error, one line, and how many attempts it had."""
+
+    error: str
+    attempts: int
+
+
+def _one_line(error: BaseException) -> str:
+    return "".join(traceback.format_exception_only(type(error), error)).strip().splitlines()[-1]
+
+
+class InProcess:
+    name = "in-process"
+    workers = 1
+
+    def run(self, fn: Callable, jobs: Sequence, *, retries: int = DEFAULT_RETRIES) -> Iterator[tuple[int, object]]:
+        for index, job in enumerate(jobs):
+            for attempt in range(1, retries + 2):
+                try:
+                    result = fn(job)
+                except Exception as error:
+                    if attempt > retries:
+                        result = JobFailed(_one_line(error), attempt)
+                    else:
+                        continue
+                yield index, result
+                break
+
+    def close(self) -> None:
+        pass
+
+
+def _pool_worker_setup(threads: int) -> None:
+    """In each pool worker: its share of the cores for Dr.Jit (never below 2: fewer hang mi.render)."""
+    from render_backend.mitsuba_setup import load_mitsuba
+
+    load_mitsuba()
+    import drjit as dr
+
+    dr.set_thread_count(max(2, threads))
+
+
+class LocalPool:
+    name = "process pool"
+
+    def __init__(self, workers: int) -> None:
+        if workers < 1:
+            raise ValueError(f"--jobs {workers}: expected at least 1 worker")
+        self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
+
+    def _started(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            threads = (os.cpu_count() or 2) // self.workers
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_pool_worker_setup, initargs=(threads,))  # fmt: skip
+        return self._pool
+
+    def run(self, fn: Callable, jobs: Sequence, *, retries: int = DEFAULT_RETRIES) -> Iterator[tuple[int, object]]:
+        attempts = [0] * len(jobs)
+        pending = list(range(len(jobs)))
+        while pending:
+            pool = self._started()
+            futures = {pool.submit(fn, jobs[index]): index for index in pending}
+            pending = []
+            broken = False
+            while futures:
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for future in done:
+                    index = futures.pop(future)
+                    attempts[index] += 1
+                    try:
+                        result = future.result()
+                    except BrokenProcessPool:
+                        broken, result = True, JobFailed("its worker process died", attempts[index])
+                    except Exception as error:
+                        result = JobFailed(_one_line(error), attempts[index])
+                    if isinstance(result, JobFailed) and attempts[index] <= retries:
+                        pending.append(index)
+                    else:
+                        yield index, result
+            if broken:  # a dead worker poisons the whole pool: start a new one for the jobs left
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = None
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+class DaskCluster:
+    name = "dask"
+
+    def __init__(self, address) -> None:
+        """`address`: a scheduler's address (tcp://host:8786), or an existing `distributed.Client`."""
+        try:
+            from distributed import Client
+        except ImportError:  # pragma: no cover - a dependency; the message is for broken environments
+            raise RuntimeError("--scheduler needs the 'distributed' package (pip install distributed)") from None
+        if isinstance(address, Client):
+            self.client, self._own = address, False
+        else:
+            try:
+                self.client, self._own = Client(address, timeout="20s"), True
+            except OSError as error:
+                raise RuntimeError(f"--scheduler {address}: cannot reach a Dask scheduler there ({error}); "
+                                   "start one with `dask scheduler` and workers with `dask worker ADDRESS "
+                                   "--nthreads 1 --resources render=1`") from None  # fmt: skip
+        workers = self.client.scheduler_info().get("workers", {})
+        self.workers = len(workers)
+        self._resources = {"render": 1} if any("render" in w.get("resources", {}) for w in workers.values()) else None
+
+    def run(self, fn: Callable, jobs: Sequence, *, retries: int = DEFAULT_RETRIES) -> Iterator[tuple[int, object]]:
+        from distributed import as_completed
+
+        futures = {self.client.submit(fn, job, retries=retries, resources=self._resources, pure=False): index
+                   for index, job in enumerate(jobs)}  # fmt: skip
+        for future in as_completed(futures):
+            index = futures[future]
+            try:
+                yield index, future.result()
+            except Exception as error:
+                yield index, JobFailed(_one_line(error), retries + 1)
+            future.release()
+
+    def close(self) -> None:
+        if self._own:
+            self.client.close()
+
+
+def executor_for(jobs: int | None = None, scheduler: str | None = None):
+    """The executor the command line asks for: --scheduler, else --jobs N (N > 1), else in-process."""
+    if scheduler:
+        return DaskCluster(scheduler)
+    if jobs and jobs > 1:
+        return LocalPool(jobs)
+    return InProcess()

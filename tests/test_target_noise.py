@@ -1,0 +1,49 @@
+"""Target-noise rendering: rounds until the sample region's estimated noise meets the target; the noise
+actually reached, measured against a high-spp reference, is the target within 20%, for two models."""
+
+import numpy as np
+import pytest
+
+from configuration.sample_region import sample_region_mask
+from render_backend.render import render
+from render_backend.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
+
+RESOLUTION = (16, 12)
+TARGET = 0.2
+
+
+@pytest.mark.parametrize("model", ["fiber", "microflake"])
+def test_the_noise_reached_is_the_target_measured_against_a_reference(model):
+    configuration = apparatus_configuration(60.0, 0.0, 30.0)
+    region = sample_region_mask(configuration, RESOLUTION)
+
+    def run(**kwargs):
+        return render(configuration, model, dict(KNOWN_PARAMETERS), "preview", resolution=RESOLUTION,
+                      fabric="cotton", **kwargs)  # fmt: skip
+
+    result = run(spp=16, target_noise=TARGET, seed=3)
+    assert result.noise <= TARGET
+    assert 16 < result.spp < 4096  # it took more rounds than the first, and stopped before the cap
+    reference = run(spp=4096, seed=99)
+    first, second = (half[region].astype(np.float64) for half in reference.halves)
+    expected = 0.5 * (first + second)
+    reference_variance = np.mean((first - second) ** 2) / 4  # the reference's own noise, taken out
+    error = np.mean((result.image[region] - expected) ** 2) - reference_variance
+    measured = np.sqrt(error) / expected.mean()
+    print(model, result.spp, result.noise, measured)
+    assert measured == pytest.approx(TARGET, rel=0.2)
+
+
+def test_the_spp_cap_stops_a_target_it_cannot_reach():
+    configuration = apparatus_configuration(60.0, 0.0, 30.0)
+    result = render(configuration, "fiber", dict(KNOWN_PARAMETERS), "preview", resolution=RESOLUTION,
+                    fabric="cotton", spp=8, target_noise=1e-4, max_spp=64)  # fmt: skip
+    assert result.spp == 64
+    assert result.noise > 1e-4
+
+
+def test_a_time_cap_stops_the_rounds():
+    configuration = apparatus_configuration(60.0, 0.0, 30.0)
+    result = render(configuration, "fiber", dict(KNOWN_PARAMETERS), "preview", resolution=RESOLUTION,
+                    fabric="cotton", spp=8, target_noise=1e-4, max_seconds=1e-6)  # fmt: skip
+    assert result.spp == 8  # one round, then the clock said stop
