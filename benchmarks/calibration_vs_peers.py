@@ -69,7 +69,7 @@ def main() -> None:
         light=Light((0.1, -0.2, 0.5), Spectrum("d65"), 0.3),
         chart=ChartPlacement((0.0, 0.0, 0.0), 20.0, (0.2794, 0.2159), "BabelColor Average"),
     )
-    photo = simulate_chart_photo(configuration, (width, height), camera=args.camera, spp=64)
+    photo = simulate_chart_photo(configuration, (width, height), camera=args.camera, spp=64).image
     mosaic = mosaic_from_linear(photo, gain=0.8 * (16383 - 512), read_noise_dn=1.5, shot_noise=True,
                                 electrons_per_dn=4.0, rng=np.random.default_rng(0))  # fmt: skip
     with tempfile.TemporaryDirectory() as folder:

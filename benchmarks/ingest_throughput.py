@@ -28,8 +28,7 @@ from catalog import Workspace, write_exr
 from ingest import ingest_session, load_session
 from ingest.dng_writer import DngExposure, write_dng
 from ingest.raw_decode import LINEAR_POSTPROCESS
-from ingest.synthetic_capture import mosaic_from_linear
-from swatchlab.demo_session import weave_scene
+from ingest.synthetic_capture import mosaic_from_linear, weave_scene
 
 
 def write_session(folder: Path, images: int, megapixels: float) -> Path:

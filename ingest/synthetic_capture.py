@@ -7,6 +7,8 @@ exposure_factor = (ISO / 100) * t / N^2, plus optional shot and read noise.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ingest.dng_writer import cfa_channel_map
@@ -46,3 +48,17 @@ def mosaic_from_linear(
         if read_noise_dn:
             signal = signal + rng.normal(0.0, read_noise_dn, signal.shape)
     return np.clip(np.rint(black + signal), 0, white_level).astype(np.uint16)
+
+
+def weave_scene(height: int, width: int, albedo: tuple[float, float, float], light_azimuth_deg: float) -> np.ndarray:
+    """A shaded plain-weave texture (not a render): yarns along x and y alternating over/under, lit from an
+    azimuth. A photograph-like test scene without a chart in it."""
+    y, x = np.mgrid[0:height, 0:width] / 24.0
+    warp_on_top = (np.floor(x) + np.floor(y)) % 2 == 0
+    across = np.where(warp_on_top, x % 1.0, y % 1.0)
+    profile = np.sin(np.pi * across)
+    azimuth = math.radians(light_azimuth_deg)
+    facing = np.where(warp_on_top, math.cos(azimuth), math.sin(azimuth))
+    shade = 0.35 + 0.55 * profile * (0.6 + 0.4 * np.abs(facing))
+    highlight = 0.25 * profile**8 * np.abs(facing)
+    return shade[..., None] * np.asarray(albedo) + highlight[..., None]

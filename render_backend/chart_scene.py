@@ -65,7 +65,7 @@ def patch_corners_world(configuration: Configuration) -> np.ndarray:
     return np.array(corners)
 
 
-def _spectrum_dict(mi, spectrum: Spectrum, scale: float) -> dict:
+def light_spectrum_dict(mi, spectrum: Spectrum, scale: float) -> dict:
     """A light's spectrum for Mitsuba, with the luminance of Mitsuba's D65 times `scale` whatever its shape
     (so intensity_w_sr means the same for every spectrum, as in the RGB renders)."""
     if spectrum.kind == "d65":
@@ -132,7 +132,7 @@ def render_chart(configuration: Configuration, resolution: tuple[int, int], refl
                 "sampler": {"type": "independent", "sample_count": spp},
             },
             "light": {"type": "point", "position": list(light.position),
-                      "intensity": _spectrum_dict(mi, light.spectrum, light.intensity_w_sr)},
+                      "intensity": light_spectrum_dict(mi, light.spectrum, light.intensity_w_sr)},
             **shapes,
         }
     )  # fmt: skip

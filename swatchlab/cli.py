@@ -307,7 +307,7 @@ def cmd_demo(args) -> int:
         if args.report is None:
             args.report = workspace.root / "demo-calibration.png"
         started = time.perf_counter()
-        session_dir = write_demo_session(workspace.root / "demo")
+        session_dir = write_demo_session(workspace.root / "demo", truth_spp=args.truth_spp)
         print(f"[demo] session written to {session_dir} ({time.perf_counter() - started:.1f} s)", file=where)
         started = time.perf_counter()
         status, session, stages["ingest"] = _ingest_stage(session_dir, workspace, args)
@@ -316,6 +316,14 @@ def cmd_demo(args) -> int:
             started = time.perf_counter()
             status, stages["calibrate"] = _calibrate_stage(workspace, session, args)
             print(f"[demo] calibrate: {time.perf_counter() - started:.1f} s", file=where)
+        if status == EXIT_OK and args.fit_material != "none":
+            started = time.perf_counter()
+            fit_args = argparse.Namespace(material=args.fit_material, iterations=args.fit_iterations,
+                                          learning_rate=0.05, parameterisation="rescaled", quality=args.quality,
+                                          spp=8, max_width=48, seed=args.seed, uncalibrated=False, json=args.json)  # fmt: skip
+            status, stages["fit"] = _fit_stage(workspace, session, fit_args)
+            print(f"[demo] fit {args.fit_material} ({args.fit_iterations} steps): {time.perf_counter() - started:.1f} s",
+                  file=where)  # fmt: skip
         if status == EXIT_OK:
             started = time.perf_counter()
             status, stages["render"] = _render_stage(workspace, session, args)
@@ -439,6 +447,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.set_defaults(handler=cmd_demo, shot=None, calibration_spp=32, align=False, uncalibrated=False)
     demo.add_argument("--no-serve", action="store_true", help="stop after the pipeline instead of serving the gallery")
+    demo.add_argument("--truth-spp", type=_positive_int, default=32,
+                      help="samples per pixel of the truth model's sample photographs (default 32)")  # fmt: skip
+    demo.add_argument("--fit-material", choices=("cotton", "silk", "none"), default="cotton",
+                      help="the material the demo fits before rendering (default cotton; none: no fit)")  # fmt: skip
+    demo.add_argument("--fit-iterations", type=_positive_int, default=20, help="the demo fit's steps (default 20)")
     demo.add_argument(
         "--host", default="127.0.0.1", help="the gallery's address (default 127.0.0.1: this machine only)"
     )

@@ -2,11 +2,15 @@
 
 The chart shot is a spectral camera's photograph of the chart in the shot's own
 configuration (`swatchlab.chart_simulation`: measured camera sensitivities,
-the chart's spectra, the light's spectrum); the sample shots are a shaded
-plain-weave texture per material. All go through the simulated sensor of the
-test fixtures (`ingest.synthetic_capture`) at varied ISO / shutter / aperture,
-so that exposure normalisation matters. Later stages replace the texture with
-renders of a more detailed truth model.
+the chart's spectra, the light's spectrum). The sample shots are photographs
+of a more detailed truth model than any the pipeline fits
+(`swatchlab.truth_simulation`: every fiber, Mitsuba's `hair` BSDF with its TRT
+lobe, a spectral render through the same camera's sensitivities), so the
+gallery shows real differences between the models. All go through the
+simulated sensor (`ingest.synthetic_capture`: shot and read noise, the Bayer
+mosaic) at varied ISO / shutter / aperture, so that exposure normalisation
+matters. The chart shot is 640 x 480 (the detector wants the pixels), the
+sample shots 320 x 240 (the truth renders are the demo's slowest step).
 """
 
 from __future__ import annotations
@@ -18,34 +22,29 @@ import numpy as np
 
 from ingest.dng_writer import DngExposure, write_dng
 from ingest.synthetic_capture import exposure_factor, mosaic_from_linear
+from swatchlab.truth_simulation import HairFiber
 
 REFERENCE = DngExposure(iso=100, exposure_s=1 / 60, f_number=8.0)
 BLACK_LEVELS = (512, 514, 510, 512)
 WHITE_LEVEL = 16383
-RAW_SIZE = (480, 640)  # height, width of the mosaic
-MATERIALS = {"silk": (0.75, 0.62, 0.30), "cotton": (0.25, 0.35, 0.60)}
+RAW_SIZE = (240, 320)  # height, width of the mosaic: the truth renders are the demo's slowest step
+TRUTH_SPP = 32  # the truth photographs' samples per pixel (their render noise; `demo --truth-spp`)
+# The truth fibers: absorption from a colour by Chiang et al.'s mapping at beta_n (silk pale gold, cotton dyed
+# blue); silk smooth and shiny, cotton rough.
+MATERIALS = {
+    "silk": HairFiber(sigma_a=(0.0024, 0.0066, 0.0418), beta_m=0.2, beta_n=0.35, alpha_deg=2.0),
+    "cotton": HairFiber(sigma_a=(0.0554, 0.0318, 0.0075), beta_m=0.35, beta_n=0.5, alpha_deg=3.0),
+}
 # (file, material, split, light azimuth deg, exposure)
 SAMPLE_SHOTS = (
-    ("silk_01.dng", "silk", "fit", 0.0, DngExposure(100, 1 / 60, 8.0)),
-    ("silk_02.dng", "silk", "fit", 60.0, DngExposure(200, 1 / 125, 8.0)),
-    ("silk_03.dng", "silk", "holdout", 120.0, DngExposure(400, 1 / 125, 11.0)),
-    ("cotton_01.dng", "cotton", "fit", 0.0, DngExposure(100, 1 / 30, 11.0)),
-    ("cotton_02.dng", "cotton", "fit", 90.0, DngExposure(200, 1 / 60, 11.0)),
-    ("cotton_03.dng", "cotton", "holdout", 180.0, DngExposure(50, 1 / 60, 5.6)),
+    # silk's glints need two stops less than the chart, cotton one
+    ("silk_01.dng", "silk", "fit", 0.0, DngExposure(100, 1 / 250, 8.0)),
+    ("silk_02.dng", "silk", "fit", 60.0, DngExposure(200, 1 / 500, 8.0)),
+    ("silk_03.dng", "silk", "holdout", 120.0, DngExposure(400, 1 / 500, 11.0)),
+    ("cotton_01.dng", "cotton", "fit", 0.0, DngExposure(100, 1 / 60, 11.0)),
+    ("cotton_02.dng", "cotton", "fit", 90.0, DngExposure(200, 1 / 125, 11.0)),
+    ("cotton_03.dng", "cotton", "holdout", 180.0, DngExposure(50, 1 / 125, 5.6)),
 )
-
-
-def weave_scene(height: int, width: int, albedo: tuple[float, float, float], light_azimuth_deg: float) -> np.ndarray:
-    """A shaded plain weave: yarns along x and y alternating over/under, lit from an azimuth."""
-    y, x = np.mgrid[0:height, 0:width] / 24.0
-    warp_on_top = (np.floor(x) + np.floor(y)) % 2 == 0
-    across = np.where(warp_on_top, x % 1.0, y % 1.0)
-    profile = np.sin(np.pi * across)
-    azimuth = math.radians(light_azimuth_deg)
-    facing = np.where(warp_on_top, math.cos(azimuth), math.sin(azimuth))
-    shade = 0.35 + 0.55 * profile * (0.6 + 0.4 * np.abs(facing))
-    highlight = 0.25 * profile**8 * np.abs(facing)
-    return shade[..., None] * np.asarray(albedo) + highlight[..., None]
 
 
 def _capture(scene: np.ndarray, exposure: DngExposure, rng: np.random.Generator) -> np.ndarray:
@@ -118,10 +117,12 @@ def _manifest() -> str:
     return "\n".join(lines)
 
 
-def write_demo_session(folder: str | Path) -> Path:
-    """Write the demo session (deterministic: the same bytes every time) into `folder`."""
+def write_demo_session(folder: str | Path, *, truth_spp: int = TRUTH_SPP) -> Path:
+    """Write the demo session (deterministic: the same bytes every time) into `folder`; `truth_spp` is the
+    sample photographs' samples per pixel."""
     from ingest.manifest import load_session
     from swatchlab.chart_simulation import simulate_chart_photo
+    from swatchlab.truth_simulation import truth_photos
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -132,10 +133,10 @@ def write_demo_session(folder: str | Path) -> Path:
     rng = np.random.default_rng(20261212)
     height, width = RAW_SIZE
     chart_shot = next(shot for shot in load_session(folder).shots if shot.role == "chart")
-    chart_photo = simulate_chart_photo(chart_shot.configuration, (width, height), spp=32)
+    chart = simulate_chart_photo(chart_shot.configuration, (width, height), spp=32)
     write_dng(
         folder / "chart.dng",
-        _capture(chart_photo, REFERENCE, rng),
+        _capture(chart.image, REFERENCE, rng),
         black_levels=BLACK_LEVELS,
         white_level=WHITE_LEVEL,
         exposure=REFERENCE,
@@ -147,13 +148,12 @@ def write_demo_session(folder: str | Path) -> Path:
         white_level=WHITE_LEVEL,
         exposure=REFERENCE,
     )
-    for file, material, _, azimuth, exposure in SAMPLE_SHOTS:
-        scene = weave_scene(height, width, MATERIALS[material], azimuth)
-        write_dng(
-            folder / file,
-            _capture(scene, exposure, rng),
-            black_levels=BLACK_LEVELS,
-            white_level=WHITE_LEVEL,
-            exposure=exposure,
-        )
+    shots = {shot.file: shot for shot in load_session(folder).shots}
+    for material, fiber in MATERIALS.items():
+        mine = [(file, exposure) for file, m, _, _, exposure in SAMPLE_SHOTS if m == material]
+        photos = truth_photos([shots[file].configuration for file, _ in mine], material, fiber,
+                              (width, height), scale=chart.scale, spp=truth_spp)  # fmt: skip
+        for (file, exposure), photo in zip(mine, photos, strict=True):
+            write_dng(folder / file, _capture(photo, exposure, rng), black_levels=BLACK_LEVELS,
+                      white_level=WHITE_LEVEL, exposure=exposure)  # fmt: skip
     return folder

@@ -144,11 +144,15 @@ def run_cli(*args: str, env: dict | None = None, cwd: Path | None = None) -> sub
     )
 
 
+DEMO_TRUTH_SPP = 8  # the suite's demo photographs: noisier than make demo's 32 spp, four times cheaper
+
+
 @pytest.fixture(scope="session")
 def demo_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     """`swatchlab demo --json --no-serve` run once for the whole suite: (its workspace, the process)."""
     workspace = tmp_path_factory.mktemp("demo") / "ws"
-    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--json", "--no-serve")
+    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--truth-spp", str(DEMO_TRUTH_SPP),
+                     "--json", "--no-serve")  # fmt: skip
     return workspace, result
 
 

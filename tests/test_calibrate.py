@@ -10,9 +10,8 @@ from conftest import SessionFolder, base_manifest, run_cli
 
 from configuration import Camera, ChartPlacement, Configuration, Light, Spectrum
 from ingest.dng_writer import write_dng
-from ingest.synthetic_capture import mosaic_from_linear
+from ingest.synthetic_capture import mosaic_from_linear, weave_scene
 from swatchlab.chart_simulation import simulate_chart_photo
-from swatchlab.demo_session import weave_scene
 
 RESOLUTION = (1440, 1080)
 CAMERA = {"position": [0.08, -0.3, 0.42], "target": [0.0, 0.0, 0.0], "up": [0.0, 0.0, 1.0], "fov_deg": 45.0}
@@ -32,7 +31,7 @@ def chart_session(tmp_path_factory):
         light=Light(tuple(LIGHT["position"]), Spectrum("d65"), LIGHT["intensity_w_sr"]),
         chart=ChartPlacement((0.0, 0.0, 0.0), 20.0, (0.2794, 0.2159), "BabelColor Average"),
     )
-    photo = simulate_chart_photo(configuration, RESOLUTION, spp=32)
+    photo = simulate_chart_photo(configuration, RESOLUTION, spp=32).image
     for index, (file, peak) in enumerate(EXPOSURES.items()):
         mosaic = mosaic_from_linear(photo, gain=peak * (16383 - 512), read_noise_dn=1.5, shot_noise=True,
                                     electrons_per_dn=4.0, rng=np.random.default_rng(index))  # fmt: skip

@@ -16,7 +16,7 @@ from calib import (
 )
 from catalog import Workspace
 from ingest import ingest_session, load_session
-from swatchlab.demo_session import weave_scene
+from ingest.synthetic_capture import weave_scene
 
 TRUTH = srgb_to_linear(np.array(COLORCHECKER_SRGB8))
 H, W = 480, 640

@@ -1,10 +1,12 @@
-"""`make demo`'s command: the built-in session is written deterministically and ingests cleanly."""
+"""`make demo`'s command: the built-in session is written deterministically, and the whole pipeline runs on
+it: ingest, calibrate, fit one material, render every model, compare, with photographs of a truth model that
+none of the models is."""
 
 import hashlib
 import json
 
 import numpy as np
-from conftest import run_cli
+from conftest import DEMO_TRUTH_SPP, run_cli
 
 from catalog import Workspace
 from ingest import load_session
@@ -15,10 +17,10 @@ def _digest(folder) -> dict:
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
 
 
-def test_demo_session_is_valid_and_deterministic(tmp_path):
-    first = write_demo_session(tmp_path / "a")
-    second = write_demo_session(tmp_path / "b")
-    assert _digest(first) == _digest(second)
+def test_demo_session_is_valid_and_deterministic(demo_run, tmp_path):
+    workspace, _ = demo_run
+    first = write_demo_session(tmp_path / "a", truth_spp=DEMO_TRUTH_SPP)
+    assert _digest(first) == _digest(workspace / "demo")  # written again, byte for byte the demo's
     session = load_session(first)
     roles = [shot.role for shot in session.shots]
     assert roles.count("chart") == 1 and roles.count("dark") == 1
@@ -38,24 +40,35 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     assert calibration["white_residual"] <= 1e-9 and calibration["delta_e"]["mean"] <= 1.5
     assert (workspace / "demo-calibration.png").is_file()
     assert "[demo] calibrate:" in result.stderr
+    fitted = stages["fit"]
+    assert "[demo] fit cotton (20 steps):" in result.stderr
+    assert fitted["material"] == "cotton" and fitted["iterations"] == 20 and fitted["parameters"] != fitted["initial"]
     renders = stages["render"]["renders"]
     from render_backend.appearance_models import MODELS
 
     assert len(renders) == 6 * len(MODELS) and {r["material"] for r in renders} == {"silk", "cotton"}
     assert {r["model"] for r in renders} == set(MODELS)
     assert all(r["spp"] == 16 and r["fibers_kept"] > 0 for r in renders)
+    # every model renders cotton with the fit's parameters, silk with its preset's
+    assert {r["fit_id"] for r in renders if r["material"] == "cotton"} == {fitted["fit_id"]}
+    assert {r["fit_id"] for r in renders if r["material"] == "silk"} == {None}
     assert "[demo] compare:" in result.stderr
     comparisons = stages["compare"]["comparisons"]
     assert len(comparisons) == 6 * len(MODELS) and {c["status"] for c in comparisons} == {"compared"}
     assert {(a["material"], a["split"]) for a in stages["compare"]["aggregates"]} == {
         (m, s) for m in ("silk", "cotton") for s in ("fit", "holdout")
     }
+    # The photographs are the truth model's, not any model's: no comparison is near exact. The fitted
+    # material's colour is much closer than the unfitted one's (make demo: 2.3 against 19.4 for the fiber model).
+    assert min(c["rmse"] for c in comparisons) > 0.05
+    colour = {(a["material"], a["model"], a["split"]): a["delta_e"] for a in stages["compare"]["aggregates"]}
+    assert colour["cotton", "fiber", "holdout"] < 0.5 * colour["silk", "fiber", "holdout"]
     with Workspace(workspace) as ws:
         rows = ws.db.execute(
             "SELECT r.width, r.height, i.width, i.height, r.object_sha256 FROM renders r"
             " JOIN images i ON r.image_id = i.id"
         ).fetchall()
-        assert len(rows) == 6 * len(MODELS)
+        assert len(rows) == 6 * len(MODELS) + 3  # and the fit's evaluation render of each cotton shot
         for render_w, render_h, image_w, image_h, sha in rows:
             assert (render_w, render_h) == (image_w, image_h)  # the photograph's own pixel grid
             image = ws.objects.get(sha)["RGB"]

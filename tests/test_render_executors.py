@@ -98,7 +98,7 @@ def test_a_dask_worker_killed_mid_batch_and_the_batch_still_completes(ingested, 
     from swatchlab.executors import DaskCluster
     from swatchlab.render_jobs import render_session
 
-    local, client = cluster
+    _, client = cluster
     killed = []
 
     def kill_a_busy_worker(outcome) -> None:

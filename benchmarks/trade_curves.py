@@ -1,0 +1,216 @@
+"""Speed against accuracy, measured: error against wall time for every dial a user can turn.
+
+    python benchmarks/trade_curves.py [--width 32] [--out benchmarks/out]
+
+One configuration (cotton, camera at 60 deg, light at 30 deg), the known fiber
+parameters, and for each dial the relative RMS error over the sample region
+against that model's reference (the same scene at the dial's most accurate
+setting and many more samples; the reference's own noise, from its two
+independent halves, is taken out of the squared error), and the render's
+seconds after a warm-up render of the same scene (kernels compile once):
+
+1. samples per pixel, each model (reference: 16x the largest spp);
+2. fiber density, the fiber model (reference: density 1 at 4x spp);
+3. voxel size, both volume models (reference: 25 um at 4x spp);
+4. demosaic half against full: a rendered photograph mosaicked (RGGB) into a
+   real DNG, decoded both ways through rawpy; error against the truth at half
+   resolution (full then 2x2-averaged), and decode seconds (median of 5);
+5. the quality presets (preview, standard, final) for each model, against
+   final quality at 2x spp.
+
+Two errors: the relative RMS error per pixel (render noise and bias
+together: what a gallery shows), and the relative error of the sample region's
+mean (the bias alone: what a fit of albedos sees).
+
+Writes trade_curves.png and trade_curves.md (the table) under --out and prints
+the table. Timings are of this machine; quote them with its core count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from configuration.sample_region import sample_region_mask
+from render_backend.render import QUALITIES, render
+from render_backend.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
+
+MODELS = ("fiber", "volume-bcsdf", "microflake")
+
+
+class Bench:
+    def __init__(self, width: int) -> None:
+        self.configuration = apparatus_configuration(60.0, 0.0, 30.0)
+        self.resolution = (width, width * 3 // 4)
+        self.region = sample_region_mask(self.configuration, self.resolution)
+        self.rows: list[dict] = []
+
+    def render(self, model: str, quality, spp: int, seed: int = 0):
+        return render(self.configuration, model, dict(KNOWN_PARAMETERS), quality, resolution=self.resolution,
+                      fabric="cotton", spp=spp, seed=seed)  # fmt: skip
+
+    def timed(self, model: str, quality, spp: int):
+        """(result, seconds) after a warm-up render of the same scene at 2 spp."""
+        self.render(model, quality, 2, seed=1)
+        result = self.render(model, quality, spp)
+        return result, result.seconds
+
+    def error(self, image: np.ndarray, reference) -> tuple[float, float]:
+        """(relative RMS error per pixel and channel: noise and bias; relative error of the region's mean:
+        the bias a fit of albedos would see)."""
+        first, second = (half[self.region].astype(np.float64) for half in reference.halves)
+        expected = 0.5 * (first + second)
+        squared = np.mean((image[self.region] - expected) ** 2) - np.mean((first - second) ** 2) / 4
+        mean = expected.mean()
+        return float(np.sqrt(max(squared, 0.0)) / mean), float(abs(image[self.region].mean() - mean) / mean)
+
+    def add(self, dial: str, model: str, setting: str, spp: int, errors: tuple[float, float], seconds: float) -> None:
+        error, bias = errors
+        row = {"dial": dial, "model": model, "setting": setting, "spp": spp, "error": error, "bias": bias,
+               "seconds": seconds}  # fmt: skip
+        self.rows.append(row)
+        print(f"{dial:10s} {model:13s} {setting:>10s} {spp:6d} spp  error {error:.4f}  mean {bias:+.4f}  "
+              f"{seconds:7.2f} s", flush=True)  # fmt: skip
+
+
+def spp_curves(bench: Bench, spps: list[int]) -> None:
+    preview = QUALITIES["preview"]
+    for model in MODELS:
+        reference = bench.render(model, preview, 16 * spps[-1], seed=99)
+        for spp in spps:
+            result, seconds = bench.timed(model, preview, spp)
+            bench.add("spp", model, str(spp), spp, bench.error(result.image, reference), seconds)
+
+
+def density_curve(bench: Bench, spp: int) -> None:
+    preview = QUALITIES["preview"]
+    reference = bench.render("fiber", replace(preview, fiber_density=1.0), 4 * spp, seed=99)
+    for density in (0.125, 0.25, 0.5, 1.0):
+        result, seconds = bench.timed("fiber", replace(preview, fiber_density=density), spp)
+        bench.add("density", "fiber", f"{density:g}", spp, bench.error(result.image, reference), seconds)
+
+
+def voxel_curves(bench: Bench, spp: int) -> None:
+    preview = QUALITIES["preview"]
+    for model in MODELS[1:]:
+        reference = bench.render(model, replace(preview, voxel_size_m=25e-6), 4 * spp, seed=99)
+        for microns in (200, 100, 50, 25):
+            quality = replace(preview, voxel_size_m=microns * 1e-6)
+            result, seconds = bench.timed(model, quality, spp)
+            bench.add("voxel", model, f"{microns} um", spp, bench.error(result.image, reference), seconds)
+
+
+def demosaic_dial(bench: Bench) -> None:
+    from ingest.dng_writer import write_dng
+    from ingest.raw_decode import RawFile
+    from ingest.synthetic_capture import mosaic_from_linear
+
+    width, height = 2 * bench.resolution[0], 2 * bench.resolution[1]
+    truth = render(bench.configuration, "fiber", dict(KNOWN_PARAMETERS), "preview", resolution=(width, height),
+                   fabric="cotton", spp=256).image.astype(np.float64)  # fmt: skip
+    scale = 0.8 / max(float(np.percentile(truth, 99.5)), 1e-9)
+    truth = np.clip(truth * scale, 0, 1)
+    black, white = (512, 512, 512, 512), 16383
+    mosaic = mosaic_from_linear(truth, black_levels=black, white_level=white, gain=white - 512)
+    small_truth = truth.reshape(height // 2, 2, width // 2, 2, 3).mean(axis=(1, 3))
+    region = bench.region
+    with tempfile.TemporaryDirectory() as folder:
+        path = write_dng(Path(folder) / "photo.dng", mosaic, black_levels=black, white_level=white)
+        for mode in ("half", "full"):
+            seconds = []
+            for _ in range(5):
+                started = time.perf_counter()
+                with RawFile.open(path) as raw:
+                    image = raw.decode(mode).rgb.astype(np.float64)
+                seconds.append(time.perf_counter() - started)
+            if mode == "full":
+                image = image.reshape(height // 2, 2, width // 2, 2, 3).mean(axis=(1, 3))
+            # the camera's white balance and colour matrix are the decoder's: compare after a per-channel gain
+            gain = (small_truth[region] * image[region]).sum(axis=0) / (image[region] ** 2).sum(axis=0)
+            truth_mean = small_truth[region].mean()
+            error = np.sqrt(np.mean((image[region] * gain - small_truth[region]) ** 2)) / truth_mean
+            bias = abs((image[region] * gain).mean() - truth_mean) / truth_mean
+            bench.add("demosaic", "photo", mode, 0, (float(error), float(bias)), statistics.median(seconds))
+
+
+def preset_points(bench: Bench) -> None:
+    final = QUALITIES["final"]
+    for model in MODELS:
+        reference = bench.render(model, final, 2 * final.spp, seed=99)
+        for name, quality in QUALITIES.items():
+            result, seconds = bench.timed(model, quality, quality.spp)
+            bench.add("quality", model, name, quality.spp, bench.error(result.image, reference), seconds)
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| dial | model | setting | spp | relative RMS error | error of the mean | seconds |",
+             "| --- | --- | --- | ---: | ---: | ---: | ---: |"]  # fmt: skip
+    lines += [f"| {r['dial']} | {r['model']} | {r['setting']} | {r['spp'] or ''} | {r['error']:.4f} | "
+              f"{r['bias']:.4f} | {r['seconds']:.2f} |" for r in rows]  # fmt: skip
+    return "\n".join(lines)
+
+
+def plot(rows: list[dict], path: Path, cores: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("spp", "samples per pixel"), ("density", "fiber density (fiber model)"),
+              ("voxel", "voxel size (volume models)"), ("quality", "quality presets")]  # fmt: skip
+    figure, axes = plt.subplots(1, 5, figsize=(22, 4.2))
+    for axis, (dial, title) in zip(axes, panels, strict=False):
+        for model in dict.fromkeys(r["model"] for r in rows if r["dial"] == dial):
+            points = [r for r in rows if r["dial"] == dial and r["model"] == model]
+            axis.plot([p["seconds"] for p in points], [p["error"] for p in points], "o-", label=model)
+            for p in points:
+                axis.annotate(p["setting"], (p["seconds"], p["error"]), fontsize=7, xytext=(3, 3),
+                              textcoords="offset points")  # fmt: skip
+        axis.set(xscale="log", yscale="log", xlabel=f"seconds ({cores} cores)", ylabel="relative RMS error",
+                 title=title)  # fmt: skip
+        axis.legend(fontsize=8)
+        axis.grid(True, which="both", alpha=0.3)
+    demosaic = [r for r in rows if r["dial"] == "demosaic"]
+    axes[4].bar([r["setting"] for r in demosaic], [r["error"] for r in demosaic])
+    for index, r in enumerate(demosaic):
+        axes[4].annotate(f"{1000 * r['seconds']:.1f} ms", (index, r["error"]), ha="center", xytext=(0, 3),
+                         textcoords="offset points")  # fmt: skip
+    axes[4].set(ylabel="relative RMS error (half resolution)", title="demosaic (decode time above)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--width", type=int, default=32, help="image width (height is 3/4 of it)")
+    parser.add_argument("--spp", type=int, nargs="+", default=[4, 16, 64, 256], help="the spp curve's points")
+    parser.add_argument("--dial-spp", type=int, default=64, help="spp of the density and voxel curves")
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "out")
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    bench = Bench(args.width)
+    started = time.perf_counter()
+    spp_curves(bench, args.spp)
+    density_curve(bench, args.dial_spp)
+    voxel_curves(bench, args.dial_spp)
+    demosaic_dial(bench)
+    preset_points(bench)
+    cores = os.cpu_count() or 1
+    text = table(bench.rows)
+    header = (f"Trade curves, {bench.resolution[0]}x{bench.resolution[1]}, cotton, {cores} cores, "
+              f"{time.perf_counter() - started:.0f} s in all\n\n")  # fmt: skip
+    (args.out / "trade_curves.md").write_text(header + text + "\n")
+    plot(bench.rows, args.out / "trade_curves.png", cores)
+    print("\n" + header + text)
+    print(f"\nwrote {args.out / 'trade_curves.png'} and {args.out / 'trade_curves.md'}")
+
+
+if __name__ == "__main__":
+    main()
