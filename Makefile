@@ -24,3 +24,4 @@ bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/fit_convergence.py
 	$(VENV)/bin/python benchmarks/gallery_load.py
 	$(VENV)/bin/python benchmarks/model_cost.py
+	$(VENV)/bin/python benchmarks/trade_curves.py

@@ -29,6 +29,8 @@ the table. Timings are of this machine; quote them with its core count.
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 import statistics
 import tempfile
@@ -43,6 +45,7 @@ from render_backend.render import QUALITIES, render
 from render_backend.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
 
 MODELS = ("fiber", "volume-bcsdf", "microflake")
+DIALS = ("spp", "density", "voxel", "demosaic", "quality")
 
 
 class Bench:
@@ -132,12 +135,11 @@ def demosaic_dial(bench: Bench) -> None:
                 seconds.append(time.perf_counter() - started)
             if mode == "full":
                 image = image.reshape(height // 2, 2, width // 2, 2, 3).mean(axis=(1, 3))
-            # the camera's white balance and colour matrix are the decoder's: compare after a per-channel gain
-            gain = (small_truth[region] * image[region]).sum(axis=0) / (image[region] ** 2).sum(axis=0)
-            truth_mean = small_truth[region].mean()
-            error = np.sqrt(np.mean((image[region] * gain - small_truth[region]) ** 2)) / truth_mean
-            bias = abs((image[region] * gain).mean() - truth_mean) / truth_mean
-            bench.add("demosaic", "photo", mode, 0, (float(error), float(bias)), statistics.median(seconds))
+            # the camera's white balance and colour matrix are the decoder's and the calibration's business:
+            # compare after the per-channel gain that matches the region's means (so no "error of the mean")
+            gain = small_truth[region].mean(axis=0) / image[region].mean(axis=0)
+            error = np.sqrt(np.mean((image[region] * gain - small_truth[region]) ** 2)) / small_truth[region].mean()
+            bench.add("demosaic", "photo", mode, 0, (float(error), float("nan")), statistics.median(seconds))
 
 
 def preset_points(bench: Bench) -> None:
@@ -153,7 +155,8 @@ def table(rows: list[dict]) -> str:
     lines = ["| dial | model | setting | spp | relative RMS error | error of the mean | seconds |",
              "| --- | --- | --- | ---: | ---: | ---: | ---: |"]  # fmt: skip
     lines += [f"| {r['dial']} | {r['model']} | {r['setting']} | {r['spp'] or ''} | {r['error']:.4f} | "
-              f"{r['bias']:.4f} | {r['seconds']:.2f} |" for r in rows]  # fmt: skip
+              f"{'' if math.isnan(r['bias']) else format(r['bias'], '.4f')} | {r['seconds']:.3g} |"
+              for r in rows]  # fmt: skip
     return "\n".join(lines)
 
 
@@ -192,20 +195,27 @@ def main() -> None:
     parser.add_argument("--width", type=int, default=32, help="image width (height is 3/4 of it)")
     parser.add_argument("--spp", type=int, nargs="+", default=[4, 16, 64, 256], help="the spp curve's points")
     parser.add_argument("--dial-spp", type=int, default=64, help="spp of the density and voxel curves")
+    parser.add_argument("--dials", nargs="+", choices=DIALS, default=list(DIALS),
+                        help="measure only these; the others' rows are kept from the last run's trade_curves.json")  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "out")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     bench = Bench(args.width)
     started = time.perf_counter()
-    spp_curves(bench, args.spp)
-    density_curve(bench, args.dial_spp)
-    voxel_curves(bench, args.dial_spp)
-    demosaic_dial(bench)
-    preset_points(bench)
+    measures = {"spp": lambda: spp_curves(bench, args.spp), "density": lambda: density_curve(bench, args.dial_spp),
+                "voxel": lambda: voxel_curves(bench, args.dial_spp), "demosaic": lambda: demosaic_dial(bench),
+                "quality": lambda: preset_points(bench)}  # fmt: skip
+    for dial in args.dials:
+        measures[dial]()
+    saved = args.out / "trade_curves.json"
+    if set(args.dials) != set(DIALS) and saved.is_file():
+        kept = [row for row in json.loads(saved.read_text()) if row["dial"] not in args.dials]
+        bench.rows = sorted(kept + bench.rows, key=lambda row: DIALS.index(row["dial"]))
+    saved.write_text(json.dumps(bench.rows, indent=1))
     cores = os.cpu_count() or 1
     text = table(bench.rows)
-    header = (f"Trade curves, {bench.resolution[0]}x{bench.resolution[1]}, cotton, {cores} cores, "
-              f"{time.perf_counter() - started:.0f} s in all\n\n")  # fmt: skip
+    header = (f"Trade curves, {bench.resolution[0]}x{bench.resolution[1]}, cotton, {cores} cores "
+              f"(this run: {', '.join(args.dials)}, {time.perf_counter() - started:.0f} s)\n\n")  # fmt: skip
     (args.out / "trade_curves.md").write_text(header + text + "\n")
     plot(bench.rows, args.out / "trade_curves.png", cores)
     print("\n" + header + text)
