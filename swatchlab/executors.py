@@ -126,8 +126,9 @@ class LocalPool:
 class DaskCluster:
     name = "dask"
 
-    def __init__(self, address) -> None:
-        """`address`: a scheduler's address (tcp://host:8786), or an existing `distributed.Client`."""
+    def __init__(self, address, *, timeout: str = "20s") -> None:
+        """`address`: a scheduler's address (tcp://host:8786), or an existing `distributed.Client`;
+        `timeout`: how long to try to reach it."""
         try:
             from distributed import Client
         except ImportError:  # pragma: no cover - a dependency; the message is for broken environments
@@ -136,7 +137,7 @@ class DaskCluster:
             self.client, self._own = address, False
         else:
             try:
-                self.client, self._own = Client(address, timeout="20s"), True
+                self.client, self._own = Client(address, timeout=timeout), True
             except OSError as error:
                 raise RuntimeError(f"--scheduler {address}: cannot reach a Dask scheduler there ({error}); "
                                    "start one with `dask scheduler` and workers with `dask worker ADDRESS "
@@ -163,10 +164,10 @@ class DaskCluster:
             self.client.close()
 
 
-def executor_for(jobs: int | None = None, scheduler: str | None = None):
+def executor_for(jobs: int | None = None, scheduler: str | None = None, *, timeout: str = "20s"):
     """The executor the command line asks for: --scheduler, else --jobs N (N > 1), else in-process."""
     if scheduler:
-        return DaskCluster(scheduler)
+        return DaskCluster(scheduler, timeout=timeout)
     if jobs and jobs > 1:
         return LocalPool(jobs)
     return InProcess()

@@ -81,10 +81,14 @@ def test_a_rerun_finds_every_result_and_renders_nothing(in_process):
     assert shas(back) == shas(first)
 
 
-def test_a_local_process_pool_renders_the_same_bytes(ingested, in_process, tmp_path):
-    report = cli_render(fresh_copy(ingested, tmp_path, "ws"), "--jobs", "2")
-    assert report["executor"] == "process pool"
-    assert shas(report) == shas(in_process[1])
+def test_the_command_line_picks_the_executor():
+    from swatchlab.executors import executor_for
+
+    assert isinstance(executor_for(1, None), InProcess)
+    pool = executor_for(3, None)
+    assert isinstance(pool, LocalPool) and pool.workers == 3
+    with pytest.raises(RuntimeError, match="cannot reach a Dask scheduler there"):
+        executor_for(2, "tcp://127.0.0.1:9", timeout="1s")  # nothing listens on the discard port
 
 
 def test_a_dask_cluster_renders_the_same_bytes(ingested, in_process, cluster, tmp_path):
@@ -120,6 +124,7 @@ def test_a_dask_worker_killed_mid_batch_and_the_batch_still_completes(ingested, 
 
 
 def test_a_pool_worker_killed_mid_batch_and_the_batch_still_completes(ingested, in_process, tmp_path):
+    """A local pool (`--jobs 2`) renders the in-process bytes, even with a worker killed mid-batch."""
     from swatchlab.render_jobs import render_session
 
     pool = LocalPool(2)
