@@ -66,13 +66,13 @@ class Bench:
         return result, result.seconds
 
     def error(self, image: np.ndarray, reference) -> tuple[float, float]:
-        """(relative RMS error per pixel and channel: noise and bias; relative error of the region's mean:
-        the bias a fit of albedos would see)."""
+        """(relative RMS error per pixel and channel: noise and bias; relative error of the region's mean,
+        signed (+: brighter than the reference): the bias a fit of albedos would see)."""
         first, second = (half[self.region].astype(np.float64) for half in reference.halves)
         expected = 0.5 * (first + second)
         squared = np.mean((image[self.region] - expected) ** 2) - np.mean((first - second) ** 2) / 4
         mean = expected.mean()
-        return float(np.sqrt(max(squared, 0.0)) / mean), float(abs(image[self.region].mean() - mean) / mean)
+        return float(np.sqrt(max(squared, 0.0)) / mean), float((image[self.region].mean() - mean) / mean)
 
     def add(self, dial: str, model: str, setting: str, spp: int, errors: tuple[float, float], seconds: float) -> None:
         error, bias = errors
@@ -155,7 +155,7 @@ def table(rows: list[dict]) -> str:
     lines = ["| dial | model | setting | spp | relative RMS error | error of the mean | seconds |",
              "| --- | --- | --- | ---: | ---: | ---: | ---: |"]  # fmt: skip
     lines += [f"| {r['dial']} | {r['model']} | {r['setting']} | {r['spp'] or ''} | {r['error']:.4f} | "
-              f"{'' if math.isnan(r['bias']) else format(r['bias'], '.4f')} | {r['seconds']:.3g} |"
+              f"{'' if math.isnan(r['bias']) else format(r['bias'], '+.4f')} | {r['seconds']:.3g} |"
               for r in rows]  # fmt: skip
     return "\n".join(lines)
 
