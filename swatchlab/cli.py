@@ -219,15 +219,27 @@ def _compare_stage(workspace: Workspace, session: str, args):
     """(exit status, the JSON report or None); prints per-shot and aggregate tables unless --json."""
     from compare import MetricInputError
     from swatchlab.compare_jobs import CompareJobError, compare_session
+    from swatchlab.executors import executor_for
 
     total = len(workspace.latest_renders(session))
     try:
+        executor = executor_for(args.jobs, args.scheduler)
+    except (RuntimeError, ValueError) as error:
+        print(f"compare: {error}", file=sys.stderr)
+        return EXIT_SOME_FAILED, None
+    try:
         with tqdm(total=total, unit="render", desc="compare", file=sys.stderr, disable=None) as bar:
             report = compare_session(workspace, session, align=args.align, uncalibrated=args.uncalibrated,
+                                     executor=executor, retries=args.retries,
                                      on_progress=lambda result: bar.update(1))  # fmt: skip
     except (CompareJobError, MetricInputError) as error:
         print(f"compare: {error}", file=sys.stderr)
         return EXIT_SOME_FAILED, None
+    finally:
+        executor.close()
+    failed = [r for r in report["comparisons"] if r["status"] == "failed"]
+    for r in failed:
+        print(f"compare: {r['file']} ({r['model']}) failed: {r['error']}", file=sys.stderr)
     if not args.json:
 
         def number(value, digits=4):
@@ -240,7 +252,7 @@ def _compare_stage(workspace: Workspace, session: str, args):
         rows = [[a["material"], a["model"], a["split"], str(a["shots"]), number(a["rmse"]), number(a["relative_mse"]),
                  number(a["ssim"]), number(a["flip"]), number(a["delta_e"], 3)] for a in report["aggregates"]]  # fmt: skip
         print(_table(rows, ["material", "model", "split", "shots", "rmse", "rel. mse", "ssim", "flip", "ΔE00"]))
-    return EXIT_OK, report
+    return (EXIT_SOME_FAILED if failed else EXIT_OK), {**report, "executor": executor.name}
 
 
 def _one_stage(args, stage) -> int:
@@ -393,6 +405,11 @@ def build_parser() -> argparse.ArgumentParser:
     parallel.add_argument("--jobs", type=_positive_int, default=1, metavar="N",
                           help="work on N at once: ingest decodes N shots in threads, render runs N worker "
                           "processes (default 1)")  # fmt: skip
+    cluster = argparse.ArgumentParser(add_help=False)
+    cluster.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
+                         help="run the jobs on a Dask cluster (see README: dask scheduler / dask worker)")  # fmt: skip
+    cluster.add_argument("--retries", type=_nonnegative_int, default=2,
+                         help="attempts after a job's first failure or its worker's death (default 2)")  # fmt: skip
     ingest_options = argparse.ArgumentParser(add_help=False)
     ingest_options.add_argument(
         "--demosaic",
@@ -425,10 +442,6 @@ def build_parser() -> argparse.ArgumentParser:
                              help="with --target-noise: stop at this many spp (default 4096)")  # fmt: skip
         options.add_argument("--max-seconds", type=_positive_float, default=None,
                              help="with --target-noise: stop a render after this long")  # fmt: skip
-        options.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
-                             help="render on a Dask cluster (see README: dask scheduler / dask worker)")  # fmt: skip
-        options.add_argument("--retries", type=_nonnegative_int, default=2,
-                             help="attempts after a job's first failure or its worker's death (default 2)")  # fmt: skip
         return options
 
     parser = argparse.ArgumentParser(prog="swatchlab", description=__doc__)
@@ -442,7 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     ingest.set_defaults(handler=cmd_ingest)
     demo = commands.add_parser(
         "demo",
-        parents=[common, parallel, ingest_options, render_options("all", "preview")],
+        parents=[common, parallel, cluster, ingest_options, render_options("all", "preview")],
         help="write the built-in demo session and run the pipeline on it",
     )
     demo.set_defaults(handler=cmd_demo, shot=None, calibration_spp=32, align=False, uncalibrated=False)
@@ -471,7 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.set_defaults(handler=cmd_calibrate)
     render = commands.add_parser(
         "render",
-        parents=[common, parallel, render_options("fiber", "standard")],
+        parents=[common, parallel, cluster, render_options("fiber", "standard")],
         help="render every sample shot's configuration",
     )
     render.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
@@ -498,7 +511,9 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     fit.set_defaults(handler=cmd_fit)
     compare = commands.add_parser(
-        "compare", parents=[common], help="metrics and error images of every newest render against its photograph"
+        "compare",
+        parents=[common, parallel, cluster],
+        help="metrics and error images of every newest render against its photograph",
     )
     compare.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
     compare.add_argument("--align", action="store_true",

@@ -4,18 +4,23 @@ Metrics and error images come from `compare`; this job feeds them from the
 workspace, stores the calibrated photograph and the error images as objects,
 and one catalogue row per comparison. A render already compared under the same
 calibration (and alignment setting) is reported `unchanged`, not recomputed.
+Each comparison is a `jobs.CompareJob` (by object reference), so it runs on
+any executor, as renders do; this process alone writes.
 """
 
 from __future__ import annotations
 
+import json
 import math
-import time
 from collections.abc import Callable
 
 import numpy as np
 
 from catalog import Workspace
-from swatchlab.photos import calibrated_photo, session_matrix
+from configuration import Configuration
+from swatchlab.executors import DEFAULT_RETRIES, InProcess, JobFailed
+from swatchlab.jobs import CompareJob, run_compare_job
+from swatchlab.photos import session_matrix
 
 METRICS = ("rmse", "relative_mse", "ssim", "flip", "delta_e")
 
@@ -25,10 +30,11 @@ class CompareJobError(ValueError):
 
 
 def compare_session(workspace: Workspace, session_name: str, *, align: bool = False, uncalibrated: bool = False,
+                    executor=None, retries: int = DEFAULT_RETRIES,
                     on_progress: Callable[[dict], None] | None = None) -> dict:  # fmt: skip
-    """Compare every newest render of the session; returns the comparisons and their aggregates."""
-    from compare import compare_images, error_images, phase_correlation_shift, shifted
-
+    """Compare every newest render of the session on `executor` (in this process when None); returns the
+    comparisons (compared, unchanged, or failed with its error) and their aggregates. Only this process
+    writes the catalogue and the store, each comparison as it arrives."""
     if workspace.latest_manifest(session_name) is None:
         known = ", ".join(workspace.session_names()) or "none yet"
         raise CompareJobError(f"no session {session_name!r} in {workspace.root} (sessions: {known})")
@@ -42,49 +48,61 @@ def compare_session(workspace: Workspace, session_name: str, *, align: bool = Fa
             f"session {session_name!r} has no renders to compare: run swatchlab render {session_name}"
         )
     images = {row["id"]: row for row in workspace.images_of_session(session_name)}
-    photos: dict[int, tuple] = {}
-    results = []
-    for render in renders:
-        started = time.perf_counter()
+    results: dict[int, dict] = {}
+
+    def finish(index: int, render, status: str, found: dict | None, error: str | None = None) -> None:
+        metrics = {name: found[name] if found else None for name in METRICS}
+        results[index] = {"file": render["file"], "material": render["material"], "split": render["split"],
+                          "model": render["model"], "status": status, "render": render["object_sha256"],
+                          "shift": [found["shift_y"], found["shift_x"]] if found else None,
+                          "pixels": found["pixels"] if found else None, **metrics}  # fmt: skip
+        if error:
+            results[index]["error"] = error
+        if on_progress:
+            on_progress(results[index])
+
+    pending, jobs = [], []
+    for index, render in enumerate(renders):
         found = workspace.find_comparison(render["id"], calibration_id, align)
-        status = "unchanged"
-        if found is None:
-            status = "compared"
-            image_row = images[render["image_id"]]
-            if render["image_id"] not in photos:
-                photos[render["image_id"]] = calibrated_photo(workspace, image_row, matrix)
-            photo, usable = photos[render["image_id"]]
-            rendered = workspace.objects.get(render["object_sha256"])["RGB"].astype(np.float64)
-            if rendered.shape != photo.shape:
-                raise CompareJobError(f"shot {render['file']}: render {rendered.shape[1]}x{rendered.shape[0]} and "
-                                      f"photograph {photo.shape[1]}x{photo.shape[0]} differ; render it again")  # fmt: skip
-            shift = phase_correlation_shift(photo, rendered) if align else (0.0, 0.0)
-            if align:
-                rendered = shifted(rendered, shift)
-            metrics, flip_error = compare_images(photo, rendered, usable)
-            maps = error_images(photo, rendered, usable, flip_error, epsilon=metrics.relative_epsilon)
-            objects = {"photo": workspace.objects.put({"RGB": np.ascontiguousarray(photo, dtype=np.float32)})}
-            objects.update({name: workspace.objects.put({"RGB": image}) for name, image in maps.items()})
+        if found is not None:
+            finish(index, render, "unchanged", found)
+            continue
+        image = images[render["image_id"]]
+        jobs.append(CompareJob(objects=str(workspace.objects.root), photo=image["object_sha256"],
+                               clipped=image["mask_sha256"], render=render["object_sha256"],
+                               matrix=None if matrix is None else tuple(map(tuple, matrix.tolist())),
+                               configuration=Configuration.from_dict(json.loads(render["configuration"])),
+                               align=align, label=render["file"]))  # fmt: skip
+        pending.append(index)
+    own = executor is None
+    executor = executor or InProcess()
+    try:
+        for job_index, result in executor.run(run_compare_job, jobs, retries=retries):
+            index = pending[job_index]
+            render = renders[index]
+            if isinstance(result, JobFailed):
+                finish(index, render, "failed", None, f"{result.error} (after {result.attempts} attempts)")
+                continue
+            objects = {"photo": workspace.objects.put({"RGB": result.photo})}
+            objects.update({name: workspace.objects.put({"RGB": image}) for name, image in result.maps.items()})
+            metrics = result.metrics
             record = {
                 "render_id": render["id"], "image_id": render["image_id"], "shot_id": render["shot_id"],
                 "calibration_id": calibration_id, "model": render["model"], "split": render["split"],
-                "aligned": int(align), "shift_y": shift[0], "shift_x": shift[1], "rmse": metrics.rmse,
-                "relative_mse": metrics.relative_mse, "relative_epsilon": metrics.relative_epsilon,
-                "ssim": metrics.ssim, "ssim_exposure": metrics.ssim_exposure, "flip": metrics.flip,
-                "delta_e": metrics.delta_e_mean_colour, "pixels": metrics.pixels,
-                "seconds": time.perf_counter() - started,
+                "aligned": int(align), "shift_y": result.shift[0], "shift_x": result.shift[1],
+                "rmse": metrics["rmse"], "relative_mse": metrics["relative_mse"],
+                "relative_epsilon": metrics["relative_epsilon"], "ssim": metrics["ssim"],
+                "ssim_exposure": metrics["ssim_exposure"], "flip": metrics["flip"],
+                "delta_e": metrics["delta_e_mean_colour"], "pixels": metrics["pixels"], "seconds": result.seconds,
             }  # fmt: skip
             workspace.add_comparison(record, objects)
-            found = record
-        result = {"file": render["file"], "material": render["material"], "split": render["split"],
-                  "model": render["model"], "status": status, "render": render["object_sha256"],
-                  "shift": [found["shift_y"], found["shift_x"]], "pixels": found["pixels"],
-                  **{name: found[name] for name in METRICS}}  # fmt: skip
-        results.append(result)
-        if on_progress:
-            on_progress(result)
+            finish(index, render, "compared", record)
+    finally:
+        if own:
+            executor.close()
+    ordered = [results[index] for index in range(len(renders))]
     return {"session": session_name, "calibration_id": calibration_id, "aligned": align,
-            "comparisons": results, "aggregates": aggregate(results)}  # fmt: skip
+            "comparisons": ordered, "aggregates": aggregate(ordered)}  # fmt: skip
 
 
 def aggregate(results: list[dict]) -> list[dict]:

@@ -1,5 +1,6 @@
-"""Render jobs as pure data: what to render (`RenderJob`), its content address (`RenderJob.key`), and the
-function any worker runs on it (`run_render_job`).
+"""Render and comparison jobs as pure data, and the functions any worker runs on them: what to render
+(`RenderJob`, its content address `RenderJob.key`, `run_render_job`), and what to compare
+(`CompareJob`, `run_compare_job`).
 
 A job holds everything its result depends on: the configuration, the model,
 the fiber parameters, the quality, resolution, fabric, seed, and the sample
@@ -122,3 +123,57 @@ def run_render_job(job: RenderJob) -> RenderJobResult:
             del _SCENES[stale]
     fields = {name: getattr(result, name) for name in RenderJobResult.__dataclass_fields__ if name != "target_noise"}
     return RenderJobResult(**fields, target_noise=job.target_noise)
+
+
+@dataclass(frozen=True)
+class CompareJob:
+    """One render against its photograph, by reference: the workspace's object store (a worker reads it;
+    past one machine, on a shared file system), the photograph's image and clipped-mask objects, the
+    render's object, the colour matrix (None: uncalibrated), the shot's configuration, and whether to
+    align first. The coordinator stores what comes back."""
+
+    objects: str
+    photo: str
+    clipped: str | None
+    render: str
+    matrix: tuple | None
+    configuration: Configuration
+    align: bool = False
+    label: str = field(default="", compare=False)
+
+
+@dataclass(frozen=True)
+class CompareJobResult:
+    metrics: dict  # the `compare.ComparisonMetrics` fields
+    shift: tuple[float, float]
+    photo: object  # the calibrated photograph, float32 H x W x 3
+    maps: dict  # the error images (`compare.error_images`)
+    seconds: float
+
+
+def run_compare_job(job: CompareJob) -> CompareJobResult:
+    """Compare one render with its calibrated photograph: metrics, the shift applied, the error images."""
+    import time
+    from dataclasses import asdict
+
+    import numpy as np
+
+    from catalog.object_store import ObjectStore
+    from compare import compare_images, error_images, phase_correlation_shift, shifted
+    from swatchlab.photos import calibrate
+
+    started = time.perf_counter()
+    store = ObjectStore(job.objects, create=False)
+    clipped = store.get(job.clipped)["Y"] > 0 if job.clipped else None
+    photo, usable = calibrate(store.get(job.photo)["RGB"], clipped, job.matrix, job.configuration)
+    rendered = store.get(job.render)["RGB"].astype(np.float64)
+    if rendered.shape != photo.shape:
+        raise ValueError(f"shot {job.label}: render {rendered.shape[1]}x{rendered.shape[0]} and photograph "
+                         f"{photo.shape[1]}x{photo.shape[0]} differ; render it again")  # fmt: skip
+    shift = phase_correlation_shift(photo, rendered) if job.align else (0.0, 0.0)
+    if job.align:
+        rendered = shifted(rendered, shift)
+    metrics, flip_error = compare_images(photo, rendered, usable)
+    maps = error_images(photo, rendered, usable, flip_error, epsilon=metrics.relative_epsilon)
+    return CompareJobResult(asdict(metrics), (float(shift[0]), float(shift[1])),
+                            np.ascontiguousarray(photo, dtype=np.float32), maps, time.perf_counter() - started)  # fmt: skip

@@ -25,14 +25,21 @@ def session_matrix(workspace: Workspace, session_name: str, *, uncalibrated: boo
 def calibrated_photo(workspace: Workspace, row, matrix: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """(calibrated linear RGB, usable pixels) of an ingested sample image: the matrix applied, the sample
     region only, clipped pixels out."""
+    image = workspace.objects.get(row["object_sha256"])["RGB"]
+    clipped = workspace.objects.get(row["mask_sha256"])["Y"] > 0 if row["mask_sha256"] else None
+    configuration = Configuration.from_dict(json.loads(row["configuration"]))
+    return calibrate(image, clipped, matrix, configuration)
+
+
+def calibrate(image: np.ndarray, clipped: np.ndarray | None, matrix, configuration: Configuration):
+    """(calibrated linear RGB, usable pixels) of a photograph's linear image and clipped-pixel mask."""
     from calib.constrained_solve import apply_matrix
     from configuration.sample_region import sample_region_mask
 
-    image = workspace.objects.get(row["object_sha256"])["RGB"].astype(np.float64)
+    image = image.astype(np.float64)
     if matrix is not None:
-        image = apply_matrix(image, matrix)
-    configuration = Configuration.from_dict(json.loads(row["configuration"]))
-    usable = sample_region_mask(configuration, (row["width"], row["height"]))
-    if row["mask_sha256"]:
-        usable &= workspace.objects.get(row["mask_sha256"])["Y"] <= 0
+        image = apply_matrix(image, np.asarray(matrix))
+    usable = sample_region_mask(configuration, (image.shape[1], image.shape[0]))
+    if clipped is not None:
+        usable &= ~clipped
     return image, usable

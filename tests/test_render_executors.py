@@ -1,5 +1,5 @@
-"""Render jobs run anywhere: in this process, a local process pool (--jobs) and a real Dask cluster
-(--scheduler) give byte-identical renders; a re-run finds its results by content; a job that fails or whose
+"""Render and comparison jobs run anywhere: in this process, a local process pool (--jobs) and a real Dask
+cluster (--scheduler) give byte-identical renders and the same comparisons; a re-run finds its results by content; a job that fails or whose
 worker is killed is retried, then reported."""
 
 import json
@@ -179,3 +179,30 @@ def test_target_noise_from_the_command_line_is_reached_and_recorded(ingested, tm
     with Workspace(workspace, read_only=True) as ws:
         rows = ws.db.execute("SELECT target_noise, noise, spp FROM renders").fetchall()
     assert [tuple(row) for row in rows] == [(0.3, r["noise"], r["spp"]) for r in report["renders"]]
+
+
+def cli_compare(workspace: Path, *extra: str) -> dict:
+    result = run_cli("compare", "test-session", "--uncalibrated", "--json", "--workspace", str(workspace), *extra)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)
+
+
+def stored_comparisons(workspace: Path) -> list[tuple]:
+    with Workspace(workspace, read_only=True) as ws:
+        return [tuple(row) for row in ws.db.execute(
+            "SELECT render_id, rmse, relative_mse, ssim, flip, delta_e, pixels, photo_sha256, relative_sha256,"
+            " false_colour_sha256, flip_sha256 FROM comparisons ORDER BY render_id")]  # fmt: skip
+
+
+def test_comparisons_run_on_a_dask_cluster_with_the_same_results(in_process, cluster, tmp_path):
+    """Comparison jobs carry object references; the workers read the store, the command alone writes it."""
+    local, _ = cluster
+    here, there = (fresh_copy(in_process[0], tmp_path, name) for name in ("here", "there"))
+    first = cli_compare(here)
+    assert {c["status"] for c in first["comparisons"]} == {"compared"} and len(first["comparisons"]) == len(LIGHTS)
+    distributed = cli_compare(there, "--scheduler", local.scheduler_address)
+    assert distributed["executor"] == "dask"
+    assert distributed["comparisons"] == first["comparisons"]
+    assert stored_comparisons(there) == stored_comparisons(here)  # metrics and error-image objects alike
+    again = cli_compare(there, "--jobs", "2")
+    assert {c["status"] for c in again["comparisons"]} == {"unchanged"}
