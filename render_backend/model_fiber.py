@@ -16,9 +16,13 @@ def fiber_shapes(mi, fibers: Fibers, parameters: dict, folder: Path, quality=Non
     from render_backend.fiber_bcsdf import PLUGIN_NAME, register
 
     register(mi)
+    return curve_shapes(fibers, {"type": PLUGIN_NAME, **parameters_as_lists(parameters)}, folder)
+
+
+def curve_shapes(fibers: Fibers, bsdf: dict, folder: Path) -> dict:
+    """All fibers as one `bsplinecurve` (in scene units, its file written into `folder`) with `bsdf`."""
     if fibers.count == 0:
         return {}
     scaled = Fibers(to_scene(fibers.points), to_scene(fibers.radii), fibers.offsets)
     path = scaled.write(folder / "fibers.txt", mitsuba_padding=True)
-    bsdf = {"type": PLUGIN_NAME, **parameters_as_lists(parameters)}
     return {"fabric": {"type": "bsplinecurve", "filename": str(path), "bsdf": bsdf}}

@@ -215,10 +215,13 @@ def build_scene(
     spp: int,
     *,
     integrator: str = "path",
+    film: dict | None = None,
+    intensity: dict | None = None,
 ):
     """The Mitsuba scene of a configuration: its camera, its point light, `shapes` (already in scene
     units, millimetres: `scene_units`). A fit passes `integrator="prb"` (path replay backpropagation:
-    the same estimator, with gradients)."""
+    the same estimator, with gradients). `film` and `intensity` (plugin dicts, intensity in scene units)
+    replace the linear-RGB film and the light's RGB intensity, e.g. for a spectral camera."""
     camera, light = configuration.camera, configuration.light
     origin, target = [to_scene(v) for v in camera.position], [to_scene(v) for v in camera.target]
     scene = {
@@ -229,7 +232,8 @@ def build_scene(
             "fov": camera.fov_deg,
             "fov_axis": "x",
             "to_world": mi.ScalarTransform4f().look_at(origin=origin, target=target, up=camera.up),
-            "film": {
+            "film": film
+            or {
                 "type": "hdrfilm",
                 "width": resolution[0],
                 "height": resolution[1],
@@ -241,7 +245,7 @@ def build_scene(
         "light": {
             "type": "point",
             "position": [to_scene(v) for v in light.position],
-            "intensity": {"type": "rgb", "value": [intensity_to_scene(v) for v in light_intensity(light)]},
+            "intensity": intensity or {"type": "rgb", "value": [intensity_to_scene(v) for v in light_intensity(light)]},
         },
         **shapes,
     }

@@ -330,9 +330,11 @@ def cmd_demo(args) -> int:
             print(f"[demo] calibrate: {time.perf_counter() - started:.1f} s", file=where)
         if status == EXIT_OK and args.fit_material != "none":
             started = time.perf_counter()
-            fit_args = argparse.Namespace(material=args.fit_material, iterations=args.fit_iterations,
-                                          learning_rate=0.05, parameterisation="rescaled", quality=args.quality,
-                                          spp=8, max_width=48, seed=args.seed, uncalibrated=False, json=args.json)  # fmt: skip
+            # the fit command's own parser, so its defaults are the fit's; the demo asks for a small fit
+            fit_args = build_parser().parse_args(["fit", session, "--material", args.fit_material, "--iterations",
+                                                  str(args.fit_iterations), "--quality", args.quality, "--spp", "8",
+                                                  "--max-width", "48", "--seed", str(args.seed)]
+                                                 + (["--json"] if args.json else []))  # fmt: skip
             status, stages["fit"] = _fit_stage(workspace, session, fit_args)
             print(f"[demo] fit {args.fit_material} ({args.fit_iterations} steps): {time.perf_counter() - started:.1f} s",
                   file=where)  # fmt: skip

@@ -132,7 +132,8 @@ def write_demo_session(folder: str | Path, *, truth_spp: int = TRUTH_SPP) -> Pat
     tmp.replace(manifest)
     rng = np.random.default_rng(20261212)
     height, width = RAW_SIZE
-    chart_shot = next(shot for shot in load_session(folder).shots if shot.role == "chart")
+    shots = {shot.file: shot for shot in load_session(folder).shots}
+    chart_shot = next(shot for shot in shots.values() if shot.role == "chart")
     chart = simulate_chart_photo(chart_shot.configuration, (width, height), spp=32)
     write_dng(
         folder / "chart.dng",
@@ -148,7 +149,6 @@ def write_demo_session(folder: str | Path, *, truth_spp: int = TRUTH_SPP) -> Pat
         white_level=WHITE_LEVEL,
         exposure=REFERENCE,
     )
-    shots = {shot.file: shot for shot in load_session(folder).shots}
     for material, fiber in MATERIALS.items():
         mine = [(file, exposure) for file, m, _, _, exposure in SAMPLE_SHOTS if m == material]
         photos = truth_photos([shots[file].configuration for file, _ in mine], material, fiber,

@@ -18,7 +18,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from configuration import Configuration, parameters_as_lists
@@ -91,28 +91,12 @@ def _fabric_identity(fabric) -> dict:
     return {"traced": _file_digest(Path(fabric))}
 
 
-@dataclass(frozen=True)
-class RenderJobResult:
-    """What a render job sends back: the image and how it was made (`RenderResult` less its halves)."""
-
-    image: object  # float32 H x W x 3
-    model: str
-    parameters: dict
-    quality: str
-    spp: int
-    seconds: float
-    noise: float
-    fibers_kept: int
-    control_points: int
-    variant: str
-    target_noise: float | None
-
-
 _SCENES: dict = {}  # per worker process: shots under one camera share a built scene (only the light moves)
 
 
-def run_render_job(job: RenderJob) -> RenderJobResult:
-    """Render one job; pure up to the process-local scene cache, which changes no pixel."""
+def run_render_job(job: RenderJob):
+    """Render one job (a `RenderResult` without its halves, which only a fit needs); pure up to the
+    process-local scene cache, which changes no pixel."""
     from render_backend.render import render
 
     result = render(job.configuration, job.model, job.parameters, job.quality, resolution=tuple(job.resolution),
@@ -121,8 +105,7 @@ def run_render_job(job: RenderJob) -> RenderJobResult:
     if len(_SCENES) > 8:  # a worker serving many cameras keeps only the newest scenes
         for stale in list(_SCENES)[:-8]:
             del _SCENES[stale]
-    fields = {name: getattr(result, name) for name in RenderJobResult.__dataclass_fields__ if name != "target_noise"}
-    return RenderJobResult(**fields, target_noise=job.target_noise)
+    return replace(result, halves=None)
 
 
 @dataclass(frozen=True)

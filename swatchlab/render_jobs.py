@@ -150,7 +150,8 @@ def render_session(
                                          error=f"{result.error} (after {result.attempts} attempts)"))  # fmt: skip
                     continue
                 sha, size = workspace.objects.put({"RGB": result.image})
-                record = render_record(row, result, sha, size, seed=seed, fit_id=fit_id, job_key=key)
+                record = render_record(row, result, sha, size, seed=seed, fit_id=fit_id, job_key=key,
+                                       target_noise=job.target_noise)  # fmt: skip
                 render_id = workspace.add_render(record)
                 finish(_outcome(workspace, row, workspace.render(render_id), "rendered" if position == 0 else "reused"))
     finally:
@@ -177,9 +178,8 @@ def _record_of_row(workspace: Workspace, row) -> RenderRecord:
 
 
 def render_record(row, result, sha: str, size: int, *, seed: int, fit_id: int | None = None,
-                  job_key: str | None = None) -> RenderRecord:  # fmt: skip
-    """The catalogue row of `result` (a `RenderResult` or `RenderJobResult`) of the shot image `row`, stored
-    as object `sha`."""
+                  job_key: str | None = None, target_noise: float | None = None) -> RenderRecord:  # fmt: skip
+    """The catalogue row of `result` (a `RenderResult`) of the shot image `row`, stored as object `sha`."""
     return RenderRecord(
         shot_id=row["shot_id"],
         image_id=row["id"],
@@ -199,7 +199,7 @@ def render_record(row, result, sha: str, size: int, *, seed: int, fit_id: int | 
         object_bytes=size,
         fit_id=fit_id,
         job_key=job_key,
-        target_noise=getattr(result, "target_noise", None),
+        target_noise=target_noise,
     )
 
 

@@ -32,9 +32,9 @@ import numpy as np
 
 from calib.reference_chart import WAVELENGTHS_NM
 from configuration import Configuration
-from render_backend.fabric_geometry import Fibers
 from render_backend.light_spectrum import spectral_power
-from render_backend.render import quality_preset, sample_fibers
+from render_backend.model_fiber import curve_shapes
+from render_backend.render import build_scene, quality_preset, sample_fibers
 from render_backend.scene_units import intensity_to_scene, to_scene
 from swatchlab.chart_simulation import DEFAULT_CAMERA, camera_sensitivities, luminance_weights
 
@@ -73,18 +73,10 @@ def _film(mi, resolution: tuple[int, int], camera: str, rgb: bool) -> dict:
 def _scene(mi, configuration: Configuration, shapes: dict, resolution, spp: int, film: dict):
     from render_backend.chart_scene import light_spectrum_dict
 
-    camera, light = configuration.camera, configuration.light
-    origin, target = [to_scene(v) for v in camera.position], [to_scene(v) for v in camera.target]
-    return mi.load_dict({
-        "type": "scene",
-        "integrator": {"type": "path", "max_depth": TRUTH_DEPTH},
-        "sensor": {"type": "perspective", "fov": camera.fov_deg, "fov_axis": "x",
-                   "to_world": mi.ScalarTransform4f().look_at(origin=origin, target=target, up=camera.up),
-                   "film": film, "sampler": {"type": "independent", "sample_count": spp}},
-        "light": {"type": "point", "position": [to_scene(v) for v in light.position],
-                  "intensity": light_spectrum_dict(mi, light.spectrum, intensity_to_scene(light.intensity_w_sr))},
-        **shapes,
-    })  # fmt: skip
+    light = configuration.light
+    quality = replace(quality_preset("final"), max_depth=TRUTH_DEPTH)
+    intensity = light_spectrum_dict(mi, light.spectrum, intensity_to_scene(light.intensity_w_sr))
+    return build_scene(mi, configuration, shapes, resolution, quality, spp, film=film, intensity=intensity)
 
 
 def camera_gain(configuration: Configuration, camera: str = DEFAULT_CAMERA, spp: int = 256) -> np.ndarray:
@@ -128,9 +120,7 @@ def truth_photos(configurations: list[Configuration], fabric: str, fiber: HairFi
         if key not in built:
             fibers = sample_fibers(configuration, fabric, resolution, quality, seed=0)
             with tempfile.TemporaryDirectory(prefix="swatchlab-truth-") as folder:
-                scaled = Fibers(to_scene(fibers.points), to_scene(fibers.radii), fibers.offsets)
-                path = scaled.write(Path(folder) / "fibers.txt", mitsuba_padding=True)
-                shapes = {"fabric": {"type": "bsplinecurve", "filename": str(path), "bsdf": fiber.plugin()}}
+                shapes = curve_shapes(fibers, fiber.plugin(), Path(folder))
                 film = _film(mi, resolution, camera, rgb=False)
                 built[key] = _scene(mi, configuration, shapes, resolution, spp, film)
             gains[key] = camera_gain(configuration, camera)
