@@ -22,10 +22,11 @@ from calib.calibrate import _white_reference_y, calibrate_chart, rec709_to_lab
 from calib.chart_detection import WHITE_INDEX
 from calib.constrained_solve import solve_white_constrained
 from configuration import Camera, ChartPlacement, Configuration, Light, Spectrum
+from configuration.vocabulary import REC709_LUMINANCE
 from ingest.dng_writer import write_dng
 from ingest.raw_decode import RawFile
 from ingest.synthetic_capture import mosaic_from_linear
-from swatchlab.chart_simulation import simulate_chart_photo
+from swatchlab.demo.chart import simulate_chart_photo
 
 
 def opencv_fit(distance_name: str):
@@ -78,7 +79,7 @@ def main() -> None:
             image = raw.decode("full")
     ours = calibrate_chart(image.rgb, image.clipped, configuration, spp=64)
     camera, target = ours.photo.mean, ours.rendered.mean
-    white_y = float(target[WHITE_INDEX] @ [0.2126, 0.7152, 0.0722]) / _white_reference_y("BabelColor Average")
+    white_y = float(target[WHITE_INDEX] @ np.array(REC709_LUMINANCE)) / _white_reference_y("BabelColor Average")
     lab_target = rec709_to_lab(target, white_y)
 
     def as_function(fitted):

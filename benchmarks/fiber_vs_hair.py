@@ -24,10 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from configuration import Camera, Configuration, Light, SamplePlacement, Spectrum
-from render_backend.fabric_presets import PRESETS
+from render_backend.geometry.fabric_presets import PRESETS
 from render_backend.mitsuba_setup import load_mitsuba
-from render_backend.model_fiber import fiber_shapes
-from render_backend.render import build_scene, quality_preset, sample_fibers
+from render_backend.models.fiber import fiber_shapes
+from render_backend.quality import quality_preset
+from render_backend.scene import build_scene
+from render_backend.visibility import sample_fibers
 
 RESOLUTION = (96, 72)
 
@@ -90,7 +92,7 @@ def bsdf_call_cost(mi, parameters: dict, repeats: int, n: int = 1_000_000) -> di
     """Median ns for one sample() plus one eval_pdf() on random incident directions, after a warm-up."""
     import drjit as dr
 
-    from render_backend.fiber_bcsdf import PLUGIN_NAME
+    from render_backend.plugins.fiber_bcsdf import PLUGIN_NAME
 
     rng = np.random.default_rng(0)
     plain = {k: list(v) if isinstance(v, tuple) else v for k, v in parameters.items()}

@@ -2,7 +2,7 @@
 
     python benchmarks/fit_convergence.py [--iterations 60] [--out benchmarks/out]
 
-Targets: the eight apparatus configurations of `render_backend.synthetic_targets`
+Targets: the eight apparatus configurations of `fit.synthetic_targets`
 rendered at 1024 spp from known parameters; every fit starts from the cotton
 preset. Each fit quality is (samples per pixel per step, fit resolution); the
 same targets are box-averaged to the smaller resolution. Writes
@@ -18,9 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from render_backend.fabric_presets import PRESETS
-from render_backend.fitting import FitSettings, fit, parameter_error
-from render_backend.synthetic_targets import KNOWN_PARAMETERS, synthetic_targets
+from fit.fitting import FitSettings, fit
+from fit.parameters import parameter_error
+from fit.synthetic_targets import KNOWN_PARAMETERS, synthetic_targets
+from render_backend.geometry.fabric_presets import PRESETS
 
 # name -> (spp per step, fit width); the targets render at 32 x 24
 QUALITIES = {"4 spp, 16 x 12": (4, 16), "4 spp, 32 x 24": (4, 32), "16 spp, 32 x 24": (16, 32)}

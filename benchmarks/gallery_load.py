@@ -27,7 +27,7 @@ import numpy as np
 
 from catalog import Workspace
 from catalog.workspace import ImageRecord, RenderRecord
-from render_backend.synthetic_targets import apparatus_configuration
+from fit.synthetic_targets import apparatus_configuration
 
 WAIT_THUMBNAILS = "() => Array.from(document.images).every((img) => img.complete && img.naturalWidth > 0)"
 

@@ -24,11 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from render_backend.appearance_models import MODELS
-from render_backend.fabric_presets import PRESETS
-from render_backend.render import quality_preset, render, sample_fibers
-from render_backend.synthetic_targets import apparatus_configuration
-from render_backend.voxel_grid import voxelise
+from fit.synthetic_targets import apparatus_configuration
+from render_backend.geometry.fabric_presets import PRESETS
+from render_backend.geometry.voxel_grid import voxelise
+from render_backend.models.registry import MODELS
+from render_backend.quality import quality_preset
+from render_backend.render import render
+from render_backend.visibility import sample_fibers
 
 RESOLUTION = (64, 48)
 VOXEL_SIZES_UM = (200, 100, 50, 25)

@@ -41,8 +41,9 @@ from pathlib import Path
 import numpy as np
 
 from configuration.sample_region import sample_region_mask
-from render_backend.render import QUALITIES, render
-from render_backend.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
+from fit.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
+from render_backend.quality import QUALITIES
+from render_backend.render import render
 
 MODELS = ("fiber", "volume-bcsdf", "microflake")
 DIALS = ("spp", "density", "voxel", "demosaic", "quality")

@@ -25,6 +25,7 @@ from calib.chart_detection import (
 )
 from calib.constrained_solve import CalibrationError, solve_white_constrained, white_residual
 from calib.reference_chart import WAVELENGTHS_NM, reference_reflectances, render_reference
+from configuration.vocabulary import REC709_LUMINANCE
 
 VERDICTS = ((1.2, "very good"), (2.3, "good"), (3.4, "passable"))
 # A 3x3 matrix fits a real chart to a few ΔE00; far beyond, the detection has found something else.
@@ -89,7 +90,7 @@ def rec709_to_lab(rgb: np.ndarray, white_y: float) -> np.ndarray:
 
 
 def _luminance(rgb: np.ndarray) -> np.ndarray:
-    return np.asarray(rgb) @ np.array([0.2126, 0.7152, 0.0722])
+    return np.asarray(rgb) @ np.array(REC709_LUMINANCE)
 
 
 def _white_reference_y(reference: str) -> float:

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from configuration.vocabulary import REC709_LUMINANCE
+
 # The classic 24-patch chart, row by row from the dark-skin corner.
 PATCH_NAMES = (
     "dark skin", "light skin", "blue sky", "foliage", "blue flower", "bluish green",
@@ -122,7 +124,7 @@ def sample_patches(rgb: np.ndarray, clipped: np.ndarray | None, detection: Chart
         bad = int((mask & clipped).sum())
         pixels = rgb[mask & ~clipped].astype(np.float64)
         if len(pixels):
-            luminance = pixels @ np.array([0.2126, 0.7152, 0.0722])
+            luminance = pixels @ np.array(REC709_LUMINANCE)
             order = np.argsort(luminance)
             cut = int(len(pixels) * trim)
             kept = pixels[order[cut : len(pixels) - cut]] if len(pixels) - 2 * cut > 0 else pixels
@@ -138,7 +140,7 @@ def sample_patches(rgb: np.ndarray, clipped: np.ndarray | None, detection: Chart
 def verify_chart(samples: PatchSamples) -> None:
     """Refuse a detection whose neutral row does not darken from white to black (a false positive,
     or a chart read in the wrong order). Clipped neutrals are skipped."""
-    luminance = samples.mean @ np.array([0.2126, 0.7152, 0.0722])
+    luminance = samples.mean @ np.array(REC709_LUMINANCE)
     neutrals = [i for i in NEUTRAL_INDICES if not samples.excluded[i]]
     values = luminance[neutrals]
     if len(neutrals) < 3 or not np.all(np.diff(values) < 0):

@@ -5,11 +5,10 @@ workspace and stores what they return.
 """
 
 from compare.alignment import phase_correlation_shift, shifted
-from compare.error_images import DISPLAY_REFERRED, error_images
+from compare.error_images import error_images
 from compare.metrics import MetricInputError, Metrics, compare_images
 
 __all__ = [
-    "DISPLAY_REFERRED",
     "MetricInputError",
     "Metrics",
     "compare_images",

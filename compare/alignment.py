@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+from configuration.vocabulary import REC709_LUMINANCE
+
+_LUMINANCE = np.array(REC709_LUMINANCE)
 
 
 def phase_correlation_shift(photo: np.ndarray, render: np.ndarray, *, upsample: int = 10) -> tuple[float, float]:

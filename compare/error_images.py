@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from configuration.vocabulary import REC709_LUMINANCE
+
 FALSE_COLOUR_RANGE = 0.5
-DISPLAY_REFERRED = ("false_colour", "flip")
-_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+_LUMINANCE = np.array(REC709_LUMINANCE)
 
 
 def _colormap(name: str, values: np.ndarray) -> np.ndarray:

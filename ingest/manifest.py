@@ -26,10 +26,10 @@ from configuration import (
     SamplePlacement,
     Spectrum,
 )
+from configuration.vocabulary import SPLITS
 
 MANIFEST_NAME = "session.toml"
 ROLES = ("chart", "sample", "dark")
-SPLITS = ("fit", "holdout")
 CHART_REFERENCES = ("BabelColor Average", "ColorChecker N Ohta", "ISO 17321-1")  # colour-science's spectral sets
 # The classic 24-patch ColorChecker: 11 x 8.5 inches.
 CHART_SIZE_M = (0.2794, 0.2159)

@@ -3,6 +3,6 @@
 Never imports the catalogue: render jobs must run on remote workers.
 """
 
-from render_backend.normalized_gaussian import gaussian_normalization, normalized_gaussian
+from render_backend.plugins.normalized_gaussian import gaussian_normalization, normalized_gaussian
 
 __all__ = ["gaussian_normalization", "normalized_gaussian"]

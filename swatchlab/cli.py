@@ -86,10 +86,10 @@ def _ingest_stage(session_dir: Path, workspace: Workspace, args):
 
 def _render_stage(workspace: Workspace, session: str, args):
     """(exit status, the JSON report or None); prints the table unless --json."""
-    from render_backend.appearance_models import MODELS
     from render_backend.mitsuba_setup import RenderSetupError
+    from render_backend.models.registry import MODELS
     from swatchlab.executors import executor_for
-    from swatchlab.render_jobs import RenderJobError, outcomes_to_dict, render_session
+    from swatchlab.sessions.rendering import RenderJobError, outcomes_to_dict, render_session
 
     models = list(MODELS) if args.model == "all" else [args.model]
     total = len(models) * sum(row["role"] == "sample" for row in workspace.images_of_session(session))
@@ -144,7 +144,7 @@ def _calibrate_stage(workspace: Workspace, session: str, args):
     """(exit status, the JSON report or None); prints the report unless --json. Nothing is stored on failure."""
     from calib import CalibrationError, ChartNotFound
     from render_backend.mitsuba_setup import RenderSetupError
-    from swatchlab.calibrate_jobs import CalibrateJobError, calibrate_session
+    from swatchlab.sessions.calibration import CalibrateJobError, calibrate_session
 
     try:
         report = calibrate_session(workspace, session, shot=args.shot, spp=args.calibration_spp,
@@ -175,7 +175,7 @@ def _calibrate_stage(workspace: Workspace, session: str, args):
 def _fit_stage(workspace: Workspace, session: str, args):
     """(exit status, the JSON report or None); a progress bar with the loss, then the fit's table."""
     from render_backend.mitsuba_setup import RenderSetupError
-    from swatchlab.fit_jobs import FitJobError, fit_material
+    from swatchlab.sessions.fitting import FitJobError, fit_material
 
     with tqdm(total=args.iterations, unit="step", desc=f"fit {args.material}", file=sys.stderr, disable=None) as bar:
 
@@ -218,8 +218,8 @@ def _fit_stage(workspace: Workspace, session: str, args):
 def _compare_stage(workspace: Workspace, session: str, args):
     """(exit status, the JSON report or None); prints per-shot and aggregate tables unless --json."""
     from compare import MetricInputError
-    from swatchlab.compare_jobs import CompareJobError, compare_session
     from swatchlab.executors import executor_for
+    from swatchlab.sessions.comparison import CompareJobError, compare_session
 
     total = len(workspace.latest_renders(session))
     try:
@@ -311,7 +311,7 @@ def cmd_serve(args) -> int:
 
 def cmd_demo(args) -> int:
     """The whole pipeline on the built-in session; each stage says how long it took."""
-    from swatchlab.demo_session import write_demo_session
+    from swatchlab.demo.session import write_demo_session
 
     stages: dict[str, dict | None] = {}
     where = sys.stderr if args.json else sys.stdout  # with --json, stdout carries the report alone
@@ -424,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ingest_options.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
 
-    from render_backend.appearance_models import MODELS
+    from render_backend.models.registry import MODELS
 
     def render_options(model: str, quality: str) -> argparse.ArgumentParser:
         """A fresh parent parser per command: argparse parents share their actions, so one command's

@@ -31,7 +31,7 @@ class RenderJob:
     parameters: dict
     quality: str
     resolution: tuple[int, int]
-    fabric: object  # a preset name, a traced-fiber file (Path), or a render_backend.voxel_grid.ScannedFabric
+    fabric: object  # a preset name, a traced-fiber file (Path), or a render_backend.geometry.voxel_grid.ScannedFabric
     seed: int = 0
     spp: int | None = None  # None: the quality's (or, with a target noise, as many as it takes)
     target_noise: float | None = None
@@ -81,7 +81,7 @@ def _file_digest(path: Path) -> str:
 
 
 def _fabric_identity(fabric) -> dict:
-    from render_backend.voxel_grid import ScannedFabric
+    from render_backend.geometry.voxel_grid import ScannedFabric
 
     if isinstance(fabric, str):
         return {"preset": fabric}
@@ -143,7 +143,7 @@ def run_compare_job(job: CompareJob) -> CompareJobResult:
 
     from catalog.object_store import ObjectStore
     from compare import compare_images, error_images, phase_correlation_shift, shifted
-    from swatchlab.photos import calibrate
+    from swatchlab.sessions.photos import calibrate
 
     started = time.perf_counter()
     store = ObjectStore(job.objects, create=False)

@@ -9,10 +9,10 @@ import numpy as np
 from conftest import BLACK, WHITE, SessionFolder, base_manifest, run_cli
 
 from catalog import Workspace
+from fit.synthetic_targets import apparatus_configuration
 from ingest.dng_writer import write_dng
 from ingest.synthetic_capture import mosaic_from_linear
 from render_backend.render import render
-from render_backend.synthetic_targets import apparatus_configuration
 
 PHOTO_GAIN = 0.5  # the camera records half the render's values; the calibration's matrix (2 I) undoes it
 

@@ -11,7 +11,7 @@ from conftest import SessionFolder, base_manifest, run_cli
 from configuration import Camera, ChartPlacement, Configuration, Light, Spectrum
 from ingest.dng_writer import write_dng
 from ingest.synthetic_capture import mosaic_from_linear, weave_scene
-from swatchlab.chart_simulation import simulate_chart_photo
+from swatchlab.demo.chart import simulate_chart_photo
 
 RESOLUTION = (1440, 1080)
 CAMERA = {"position": [0.08, -0.3, 0.42], "target": [0.0, 0.0, 0.0], "up": [0.0, 0.0, 1.0], "fov_deg": 45.0}

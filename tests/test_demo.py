@@ -10,7 +10,7 @@ from conftest import DEMO_TRUTH_SPP, run_cli
 
 from catalog import Workspace
 from ingest import load_session
-from swatchlab.demo_session import write_demo_session
+from swatchlab.demo.session import write_demo_session
 
 
 def _digest(folder) -> dict:
@@ -44,7 +44,7 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     assert "[demo] fit cotton (20 steps):" in result.stderr
     assert fitted["material"] == "cotton" and fitted["iterations"] == 20 and fitted["parameters"] != fitted["initial"]
     renders = stages["render"]["renders"]
-    from render_backend.appearance_models import MODELS
+    from render_backend.models.registry import MODELS
 
     assert len(renders) == 6 * len(MODELS) and {r["material"] for r in renders} == {"silk", "cotton"}
     assert {r["model"] for r in renders} == set(MODELS)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from configuration import MATERIAL_PRESETS
-from render_backend.fabric_geometry import Fibers, Region, generate_fabric, load_fibers
-from render_backend.fabric_presets import PRESETS, preset
+from render_backend.geometry.fabric_geometry import Fibers, Region, generate_fabric, load_fibers
+from render_backend.geometry.fabric_presets import PRESETS, preset
 
 REGION = Region(-0.0015, 0.0015, -0.001, 0.001)
 

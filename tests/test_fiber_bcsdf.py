@@ -8,13 +8,13 @@ import pytest
 from scipy.integrate import quad
 
 from configuration import FIBER_PARAMETER_DOMAIN
-from render_backend.normalized_gaussian import normalized_gaussian
+from render_backend.plugins.normalized_gaussian import normalized_gaussian
 
 
 @pytest.fixture(scope="module")
 def mi():
-    from render_backend.fiber_bcsdf import register
     from render_backend.mitsuba_setup import load_mitsuba
+    from render_backend.plugins.fiber_bcsdf import register
 
     mitsuba = load_mitsuba()
     register(mitsuba)

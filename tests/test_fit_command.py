@@ -11,7 +11,7 @@ from conftest import run_cli
 from rendered_session import add_known_calibration, write_rendered_session
 from test_fitting import START, TRUTH
 
-from render_backend.fitting import parameter_error
+from fit.parameters import parameter_error
 
 # (file, split, camera elevation, light azimuth, light elevation)
 SHOTS = (

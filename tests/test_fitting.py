@@ -7,22 +7,13 @@ import numpy as np
 import pytest
 
 from configuration import FIBER_PARAMETER_DOMAIN
-from render_backend import rescaling
-from render_backend.fabric_presets import PRESETS
-from render_backend.fitting import (
-    SLOTS,
-    FitSettings,
-    FitTarget,
-    fit,
-    from_vector,
-    loss_and_gradient,
-    parameter_error,
-    project,
-    slot_label,
-    to_vector,
-    value_derivative,
-)
-from render_backend.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration, synthetic_targets
+from fit import rescaling
+from fit.fitting import FitSettings, fit
+from fit.gradient import loss_and_gradient
+from fit.parameters import SLOTS, from_vector, parameter_error, project, slot_label, to_vector, value_derivative
+from fit.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration, synthetic_targets
+from fit.targets import FitTarget
+from render_backend.geometry.fabric_presets import PRESETS
 
 TRUTH = KNOWN_PARAMETERS
 START = dict(PRESETS["cotton"].parameters)
@@ -76,9 +67,9 @@ def test_targets_are_validated():
 
 @pytest.mark.parametrize("which", ["low", "high", "mixed"])
 def test_gradients_are_finite_at_the_corners_of_the_domain(which):
-    from render_backend.fitting import _Scenes
+    from fit.gradient import PrbScenes
     from render_backend.mitsuba_setup import load_mitsuba
-    from render_backend.render import quality_preset
+    from render_backend.quality import quality_preset
 
     mi = load_mitsuba()
     if which == "mixed":
@@ -87,7 +78,7 @@ def test_gradients_are_finite_at_the_corners_of_the_domain(which):
         parameters = corner(which)
     targets = synthetic_targets(TRUTH, "cotton", apparatus=[(60, 90, 60), (60, 90, -40)], resolution=(16, 12),
                                 spp=32)  # fmt: skip
-    scenes = _Scenes(mi, targets, parameters, quality_preset("preview"), 8, 0, "cotton")
+    scenes = PrbScenes(mi, targets, parameters, quality_preset("preview"), 8, 0, "cotton")
     for index, target in enumerate(targets):
         loss, gradient = loss_and_gradient(mi, scenes.scene(index), target, parameters, spp=8, seed=3)
         print(which, target.name, loss, np.round(gradient, 4))

@@ -82,7 +82,7 @@ def test_browse_expose_flip_compare_and_zoom(gallery, browser):
     page.screenshot(path=str(OUTPUT / "2-material.png"), full_page=True)
     page.locator("#configurations .card").first.click()
     page.wait_for_selector('#viewer[data-ready="1"]', timeout=30000)
-    from render_backend.appearance_models import MODELS
+    from render_backend.models.registry import MODELS
 
     assert page.locator(".pane-canvas").count() == 1 + len(MODELS)
     page.screenshot(path=str(OUTPUT / "3-viewer.png"), full_page=True)

@@ -21,10 +21,10 @@ def test_importing_a_stage_does_not_import_mitsuba(package):
 
 def test_the_render_stage_never_imports_the_catalogue():
     loaded = modules_after(
-        "import render_backend.render, render_backend.fiber_bcsdf, render_backend.chart_scene, "
-        "render_backend.fabric_geometry, render_backend.rescaling, render_backend.fitting, "
-        "render_backend.synthetic_targets, render_backend.appearance_models, render_backend.voxel_grid, "
-        "render_backend.model_microflake, render_backend.sggx_phase"
+        "import render_backend.render, render_backend.plugins.fiber_bcsdf, render_backend.chart_scene, "
+        "render_backend.geometry.fabric_geometry, fit.rescaling, fit.fitting, "
+        "fit.synthetic_targets, render_backend.models.registry, render_backend.geometry.voxel_grid, "
+        "render_backend.models.microflake, render_backend.plugins.sggx_phase"
     )
     assert not {"catalog", "ingest", "calib", "swatchlab"} & {name.split(".")[0] for name in loaded}
 

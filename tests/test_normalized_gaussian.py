@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from render_backend.normalized_gaussian import (
+from render_backend.plugins.normalized_gaussian import (
     Q_COEFFICIENTS,
     gaussian_normalization,
     gaussian_normalization_drjit,

@@ -6,8 +6,11 @@ import numpy as np
 import pytest
 
 from configuration import Camera, ChartPlacement, Configuration, Light, SamplePlacement, Spectrum
-from render_backend.fabric_presets import PRESETS
-from render_backend.render import light_rgb, quality_preset, render, sample_fibers, visible_region
+from render_backend.geometry.fabric_presets import PRESETS
+from render_backend.quality import quality_preset
+from render_backend.render import render
+from render_backend.scene import light_rgb
+from render_backend.visibility import sample_fibers, visible_region
 
 SAMPLE = SamplePlacement(size_m=(0.05, 0.05))
 
@@ -73,7 +76,7 @@ def test_render_result_is_deterministic_and_carries_its_noise():
 
 
 def test_traced_fibers_render_and_a_chart_is_refused(tmp_path):
-    from render_backend.fabric_geometry import Region, generate_fabric
+    from render_backend.geometry.fabric_geometry import Region, generate_fabric
 
     fibers = generate_fabric(PRESETS["twill"].weave, Region(-0.006, 0.006, -0.006, 0.006), density=0.25)
     path = fibers.write(tmp_path / "traced.txt")

@@ -100,7 +100,7 @@ def test_a_dask_cluster_renders_the_same_bytes(ingested, in_process, cluster, tm
 
 def test_a_dask_worker_killed_mid_batch_and_the_batch_still_completes(ingested, in_process, cluster, tmp_path):
     from swatchlab.executors import DaskCluster
-    from swatchlab.render_jobs import render_session
+    from swatchlab.sessions.rendering import render_session
 
     _, client = cluster
     killed = []
@@ -125,7 +125,7 @@ def test_a_dask_worker_killed_mid_batch_and_the_batch_still_completes(ingested, 
 
 def test_a_pool_worker_killed_mid_batch_and_the_batch_still_completes(ingested, in_process, tmp_path):
     """A local pool (`--jobs 2`) renders the in-process bytes, even with a worker killed mid-batch."""
-    from swatchlab.render_jobs import render_session
+    from swatchlab.sessions.rendering import render_session
 
     pool = LocalPool(2)
     killed = []

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from render_backend import rescaling
+from fit import rescaling
 
 # The seed's table, column by column (c_1 .. c_9), as printed to six digits.
 SEED_TABLE = {

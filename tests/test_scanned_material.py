@@ -8,10 +8,10 @@ import pytest
 from conftest import SessionFolder, base_manifest, run_cli, sample_shot, to_toml
 
 from configuration import Configuration, SamplePlacement
+from fit.synthetic_targets import apparatus_configuration
 from ingest.manifest import ManifestError, load_session
-from render_backend.fabric_geometry import Region
-from render_backend.synthetic_targets import apparatus_configuration
-from render_backend.voxel_grid import ScannedFabric, write_vol
+from render_backend.geometry.fabric_geometry import Region
+from render_backend.geometry.voxel_grid import ScannedFabric, write_vol
 
 RADIUS = 6e-6
 VOXEL = 2e-4

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from configuration.sample_region import sample_region_mask
+from fit.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
 from render_backend.render import render
-from render_backend.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
 
 RESOLUTION = (16, 12)
 TARGET = 0.2

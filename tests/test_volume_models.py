@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from render_backend.fabric_geometry import Fibers
-from render_backend.fabric_presets import PRESETS
-from render_backend.model_microflake import single_scattering_albedo
-from render_backend.voxel_grid import VoxelGrid, load_grids, read_vol, voxelise, write_vol
+from render_backend.geometry.fabric_geometry import Fibers
+from render_backend.geometry.fabric_presets import PRESETS
+from render_backend.geometry.voxel_grid import VoxelGrid, load_grids, read_vol, voxelise, write_vol
+from render_backend.models.microflake import single_scattering_albedo
 
 H = 50e-6
 
@@ -65,7 +65,7 @@ def test_empty_and_single_voxel_grids():
 
 
 def fiber_sggx_phase(mi, direction, sigma):
-    from render_backend.sggx_phase import PLUGIN_NAME, register
+    from render_backend.plugins.sggx_phase import PLUGIN_NAME, register
 
     register(mi)
     grid = mi.VolumeGrid(np.array(direction, dtype=np.float32).reshape(1, 1, 1, 3))
@@ -159,7 +159,7 @@ def test_the_fiber_sggx_phase_function_passes_chi_square(direction, sigma):
 def test_extinction_follows_the_fibers_cross_section():
     """A slab of fibers seen along their length lets light through; across them it does not."""
     from render_backend.mitsuba_setup import load_mitsuba
-    from render_backend.model_microflake import microflake_medium
+    from render_backend.models.microflake import microflake_medium
     from render_backend.scene_units import to_scene
 
     mi = load_mitsuba()
@@ -198,7 +198,7 @@ def microflake_render(configuration, parameters, spp=32, resolution=(24, 18)):
 
 def test_a_white_furnace_medium_returns_at_most_the_light_it_gets():
     """Albedo 1 (C_R = C_TT = 0.999): every pixel at most what an ideal white diffuser would send back."""
-    from render_backend.synthetic_targets import apparatus_configuration
+    from fit.synthetic_targets import apparatus_configuration
 
     configuration = apparatus_configuration(90, 0, 90)  # camera and light straight above
     white = {**PRESETS["cotton"].parameters, "c_r": (0.999,) * 3, "c_tt": (0.999,) * 3}
@@ -210,8 +210,9 @@ def test_a_white_furnace_medium_returns_at_most_the_light_it_gets():
 
 
 def test_microflake_renders_of_extreme_grids_are_finite():
-    from render_backend.render import quality_preset, sample_fibers
-    from render_backend.synthetic_targets import apparatus_configuration
+    from fit.synthetic_targets import apparatus_configuration
+    from render_backend.quality import quality_preset
+    from render_backend.visibility import sample_fibers
 
     configuration = apparatus_configuration(60, 90, 60)
     cotton = PRESETS["cotton"].parameters
@@ -226,7 +227,7 @@ def test_microflake_renders_of_extreme_grids_are_finite():
 
 
 def bcsdf_phase(mi, direction, parameters):
-    from render_backend.bcsdf_phase import PLUGIN_NAME, register
+    from render_backend.plugins.bcsdf_phase import PLUGIN_NAME, register
 
     register(mi)
     grid = mi.VolumeGrid(np.array(direction, dtype=np.float32).reshape(1, 1, 1, 3))
@@ -295,8 +296,9 @@ def test_volume_bcsdf_agrees_with_the_fiber_model_on_a_slab_of_dense_aligned_fib
     voxel is a binary occluder, not an exponential one; see README)."""
     from dataclasses import replace
 
-    from render_backend.render import quality_preset, render
-    from render_backend.synthetic_targets import apparatus_configuration
+    from fit.synthetic_targets import apparatus_configuration
+    from render_backend.quality import quality_preset
+    from render_backend.render import render
 
     slab = aligned_slab(tmp_path / "slab.txt")
     quality = replace(quality_preset("standard"), voxel_size_m=200e-6, max_voxel_optical_depth=None, max_depth=24)
@@ -313,11 +315,12 @@ def test_volume_bcsdf_agrees_with_the_fiber_model_on_a_slab_of_dense_aligned_fib
 @pytest.mark.parametrize("model", ["volume-bcsdf", "microflake"])
 def test_volume_models_render_extreme_grids_finitely(model):
     """Empty voxels, a single occupied voxel, fibers exactly along a grid axis, zero orientations."""
+    from fit.synthetic_targets import apparatus_configuration
     from render_backend.mitsuba_setup import load_mitsuba
-    from render_backend.model_microflake import microflake_medium
-    from render_backend.model_volume_bcsdf import volume_bcsdf_medium
-    from render_backend.render import build_scene, quality_preset
-    from render_backend.synthetic_targets import apparatus_configuration
+    from render_backend.models.microflake import microflake_medium
+    from render_backend.models.volume_bcsdf import volume_bcsdf_medium
+    from render_backend.quality import quality_preset
+    from render_backend.scene import build_scene
 
     mi = load_mitsuba()
     medium = volume_bcsdf_medium if model == "volume-bcsdf" else microflake_medium

@@ -11,7 +11,7 @@ from starlette.testclient import TestClient
 
 from catalog import Workspace
 from ingest.dng_writer import write_dng
-from render_backend.appearance_models import MODELS
+from render_backend.models.registry import MODELS
 from web import create_app, gallery_data
 from web.app import url_segment
 

@@ -25,6 +25,7 @@ from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
 from catalog import Workspace
+from configuration.vocabulary import DISPLAY_REFERRED_IMAGES
 from web import gallery_data
 from web.images import THUMBNAIL_MAX_WIDTH, half_float_buffer, rgb_of, thumbnail_png
 
@@ -41,7 +42,7 @@ def create_app(workspace_root: str | os.PathLike) -> Starlette:
     templates = Environment(loader=FileSystemLoader(HERE / "templates"), autoescape=select_autoescape(["html"]))
     templates.filters["q"] = url_segment
     templates.filters["num"] = _number
-    templates.globals["display_referred"] = ("false_colour", "flip")
+    templates.globals["display_referred"] = DISPLAY_REFERRED_IMAGES
 
     def open_workspace() -> Workspace:
         return Workspace(root, read_only=True)

@@ -6,11 +6,8 @@ import json
 import math
 
 from catalog import Workspace
+from configuration.vocabulary import METRIC_NAMES, METRICS, MODEL_NAMES, SPLITS
 
-METRICS = ("rmse", "relative_mse", "ssim", "flip", "delta_e")
-# Lower is better for every metric but SSIM.
-HIGHER_IS_BETTER = {"ssim"}
-MODEL_ORDER = ("fiber", "volume-bcsdf", "microflake")
 PAGE_SIZE = 48
 
 
@@ -19,7 +16,7 @@ class NotFound(LookupError):
 
 
 def _models(names) -> list[str]:
-    return sorted(set(names), key=lambda m: (MODEL_ORDER.index(m) if m in MODEL_ORDER else 99, m))
+    return sorted(set(names), key=lambda m: (MODEL_NAMES.index(m) if m in MODEL_NAMES else 99, m))
 
 
 def _mean(values) -> float | None:
@@ -62,8 +59,8 @@ def materials(workspace: Workspace, session: str) -> dict:
         for model in models:
             errors[model] = {
                 split: {name: _mean(comparisons.get(r["shot_id"], {}).get(model, {}).get(name)
-                                    for r in shots if r["split"] == split) for name in METRICS}
-                for split in ("fit", "holdout")
+                                    for r in shots if r["split"] == split) for name in METRIC_NAMES}
+                for split in SPLITS
             }  # fmt: skip
         fit = workspace.latest_fit(session, material)
         result.append({
@@ -78,7 +75,7 @@ def materials(workspace: Workspace, session: str) -> dict:
                 "parameters": json.loads(fit["parameters"]), "created_at": fit["created_at"],
             },
         })  # fmt: skip
-    return {"session": session, "models": models, "metrics": list(METRICS), "materials": result}
+    return {"session": session, "models": models, "metrics": list(METRIC_NAMES), "materials": result}
 
 
 def configurations(workspace: Workspace, session: str, material: str, *, sort: str = "shot", model: str | None = None,
@@ -89,9 +86,9 @@ def configurations(workspace: Workspace, session: str, material: str, *, sort: s
     shots = [r for r in samples if r["material"] == material]
     if not shots:
         raise NotFound(f"no material {material!r} in session {session!r}")
-    if sort not in ("shot", *METRICS):
-        raise ValueError(f"sort {sort!r}: expected shot or one of {', '.join(METRICS)}")
-    if split not in (None, "", "fit", "holdout"):
+    if sort not in ("shot", *METRIC_NAMES):
+        raise ValueError(f"sort {sort!r}: expected shot or one of {', '.join(METRIC_NAMES)}")
+    if split not in (None, "", *SPLITS):
         raise ValueError(f"split {split!r}: expected fit or holdout")
     models = _models(m for r in shots for m in comparisons.get(r["shot_id"], {}))
     model = model or (models[0] if models else None)
@@ -103,10 +100,10 @@ def configurations(workspace: Workspace, session: str, material: str, *, sort: s
         items.append({
             "shot_id": row["shot_id"], "file": row["file"], "split": row["split"], "index": row["shot_index"],
             "photo": row["object_sha256"], "width": row["width"], "height": row["height"],
-            "metrics": {m: {name: by_model[m][name] for name in METRICS} for m in by_model},
+            "metrics": {m: {name: by_model[m][name] for name in METRIC_NAMES} for m in by_model},
         })  # fmt: skip
     if sort != "shot":
-        missing = math.inf if (sort in HIGHER_IS_BETTER) == descending else -math.inf
+        missing = math.inf if (not METRICS[sort].lower_is_better) == descending else -math.inf
 
         def key(item):
             value = item["metrics"].get(model, {}).get(sort)
@@ -118,7 +115,7 @@ def configurations(workspace: Workspace, session: str, material: str, *, sort: s
     return {
         "session": session, "material": material, "models": models, "sort": sort, "model": model,
         "descending": descending, "split": split or None, "page": page, "pages": pages, "total": len(items),
-        "items": items[(page - 1) * PAGE_SIZE : page * PAGE_SIZE], "metrics": list(METRICS),
+        "items": items[(page - 1) * PAGE_SIZE : page * PAGE_SIZE], "metrics": list(METRIC_NAMES),
     }  # fmt: skip
 
 
@@ -138,14 +135,14 @@ def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
             "key": model, "label": model, "object": c["render_sha256"],
             "diffs": {"relative": c["relative_sha256"], "false_colour": c["false_colour_sha256"],
                       "flip": c["flip_sha256"]},
-            "metrics": {name: c[name] for name in METRICS},
+            "metrics": {name: c[name] for name in METRIC_NAMES},
             "render": {"quality": c["quality"], "spp": c["spp"], "fit_id": c["fit_id"], "aligned": bool(c["aligned"]),
                        "shift": [c["shift_y"], c["shift_x"]], "pixels": c["pixels"]},
         })  # fmt: skip
     return {
         "session": session, "shot_id": shot_id, "file": row["file"], "material": row["material"],
         "split": row["split"], "width": row["width"], "height": row["height"],
-        "configuration": json.loads(row["configuration"]), "panes": panes, "metrics": list(METRICS),
+        "configuration": json.loads(row["configuration"]), "panes": panes, "metrics": list(METRIC_NAMES),
     }  # fmt: skip
 
 

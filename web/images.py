@@ -6,6 +6,8 @@ import io
 
 import numpy as np
 
+from configuration.vocabulary import REC709_LUMINANCE
+
 THUMBNAIL_MAX_WIDTH = 320
 
 
@@ -35,7 +37,7 @@ def thumbnail_png(rgb: np.ndarray, width: int, *, display_referred: bool = False
     if factor > 1 and h > 0 and w > 0:
         rgb = rgb[: h * factor, : w * factor].reshape(h, factor, w, factor, 3).mean(axis=(1, 3))
     if not display_referred:
-        level = float(np.percentile(rgb @ np.array([0.2126, 0.7152, 0.0722]), 99))
+        level = float(np.percentile(rgb @ np.array(REC709_LUMINANCE), 99))
         v = np.clip(rgb / level if level > 0 else rgb, 0.0, 1.0)
         rgb = np.where(v <= 0.0031308, 12.92 * v, 1.055 * np.power(v, 1 / 2.4) - 0.055)
     pixels = (np.clip(rgb, 0.0, 1.0) * 255 + 0.5).astype(np.uint8)

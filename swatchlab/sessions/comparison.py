@@ -18,11 +18,10 @@ import numpy as np
 
 from catalog import Workspace
 from configuration import Configuration
+from configuration.vocabulary import METRIC_NAMES
 from swatchlab.executors import DEFAULT_RETRIES, InProcess, JobFailed
 from swatchlab.jobs import CompareJob, run_compare_job
-from swatchlab.photos import session_matrix
-
-METRICS = ("rmse", "relative_mse", "ssim", "flip", "delta_e")
+from swatchlab.sessions.photos import session_matrix
 
 
 class CompareJobError(ValueError):
@@ -51,7 +50,7 @@ def compare_session(workspace: Workspace, session_name: str, *, align: bool = Fa
     results: dict[int, dict] = {}
 
     def finish(index: int, render, status: str, found: dict | None, error: str | None = None) -> None:
-        metrics = {name: found[name] if found else None for name in METRICS}
+        metrics = {name: found[name] if found else None for name in METRIC_NAMES}
         results[index] = {"file": render["file"], "material": render["material"], "split": render["split"],
                           "model": render["model"], "status": status, "render": render["object_sha256"],
                           "shift": [found["shift_y"], found["shift_x"]] if found else None,
@@ -113,7 +112,7 @@ def aggregate(results: list[dict]) -> list[dict]:
     rows = []
     for (material, model, split), members in sorted(groups.items()):
         means = {}
-        for name in METRICS:
+        for name in METRIC_NAMES:
             values = [m[name] for m in members if m[name] is not None and math.isfinite(m[name])]
             means[name] = float(np.mean(values)) if values else None
         rows.append({"material": material, "model": model, "split": split, "shots": len(members), **means})

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from configuration import parameters_as_lists
-from render_backend.fabric_geometry import Fibers
+from render_backend.geometry.fabric_geometry import Fibers
 from render_backend.scene_units import to_scene
 
 INTEGRATOR = "path"
@@ -13,7 +13,7 @@ INTEGRATOR = "path"
 
 def fiber_shapes(mi, fibers: Fibers, parameters: dict, folder: Path, quality=None) -> dict:
     """The scene's shapes: one `bsplinecurve` of all fibers with the `fiber_bcsdf` plugin."""
-    from render_backend.fiber_bcsdf import PLUGIN_NAME, register
+    from render_backend.plugins.fiber_bcsdf import PLUGIN_NAME, register
 
     register(mi)
     return curve_shapes(fibers, {"type": PLUGIN_NAME, **parameters_as_lists(parameters)}, folder)

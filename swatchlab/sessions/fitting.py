@@ -23,10 +23,10 @@ import numpy as np
 from catalog import Workspace
 from catalog.workspace import EvaluationRecord, FitRecord
 from configuration import Configuration, parameters_as_lists
+from configuration.vocabulary import SPLITS
 from ingest import parse_session
-from ingest.manifest import SPLITS
-from swatchlab.photos import calibrated_photo, session_matrix
-from swatchlab.render_jobs import RenderJobError, fabric_of, material_parameters, render_record
+from swatchlab.sessions.photos import calibrated_photo, session_matrix
+from swatchlab.sessions.rendering import RenderJobError, fabric_of, material_parameters, render_record
 
 
 class FitJobError(ValueError):
@@ -63,8 +63,11 @@ def fit_material(
     on_evaluation: Callable[[dict], None] | None = None,
 ) -> dict:
     """Fit `material`, evaluate it on all its shots, store it; returns the stored summary (JSON-ready)."""
-    from render_backend.fitting import SLOTS, FitSettings, FitTarget, fit, slot_label, to_vector
-    from render_backend.render import quality_preset, render
+    from fit.fitting import FitSettings, fit
+    from fit.parameters import SLOTS, slot_label, to_vector
+    from fit.targets import FitTarget
+    from render_backend.quality import quality_preset
+    from render_backend.render import render
 
     manifest = workspace.latest_manifest(session_name)
     if manifest is None:
@@ -143,7 +146,7 @@ def fit_material(
             on_evaluation(shot)
 
     plot = workspace.root / "reports" / f"fit-{_safe(session_name)}-{_safe(material)}-{uuid.uuid4().hex[:8]}.png"
-    from swatchlab.fit_plot import write_fit_png
+    from fit.report import write_fit_png
 
     write_fit_png(plot, history, title=f"{session_name} / {material}: {parameterisation} fit, {iterations} iterations")
     record = FitRecord(

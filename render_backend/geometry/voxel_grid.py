@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from render_backend.fabric_geometry import Fibers, Region
+from render_backend.geometry.fabric_geometry import Fibers, Region
 
 _STEP_PER_VOXEL = 4
 

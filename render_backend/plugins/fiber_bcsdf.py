@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 
 from configuration import FIBER_PARAMETER_DOMAIN
-from render_backend.normalized_gaussian import gaussian_drjit, normalization_and_mass_drjit
+from render_backend.plugins.normalized_gaussian import gaussian_drjit, normalization_and_mass_drjit
 
 PLUGIN_NAME = "fiber_bcsdf"
 _HALF_PI = math.pi / 2

@@ -17,6 +17,7 @@ import numpy as np
 from calib.chart_detection import PATCH_NAMES
 from calib.reference_chart import WAVELENGTHS_NM, reference_reflectances, render_reference
 from configuration import Configuration
+from configuration.vocabulary import REC709_LUMINANCE
 from render_backend.chart_scene import HOLDER_REFLECTANCE
 from render_backend.light_spectrum import spectral_power
 from render_backend.mitsuba_setup import load_mitsuba
@@ -65,7 +66,7 @@ def simulate_chart_photo(configuration: Configuration, resolution: tuple[int, in
     labels = np.full((height, width), len(PATCH_NAMES), dtype=np.int32)
     for index, quad in enumerate(reference.quads):
         cv2.fillConvexPoly(labels, np.round(quad * 16).astype(np.int32), index, lineType=cv2.LINE_8, shift=4)
-    rendered_y = reference.image @ np.array([0.2126, 0.7152, 0.0722])
+    rendered_y = reference.image @ np.array(REC709_LUMINANCE)
     irradiance = rendered_y / luminance[labels]
     photo = irradiance[..., None] * camera_rgb[labels]
     white = photo[labels == 18]

@@ -32,11 +32,14 @@ import numpy as np
 
 from calib.reference_chart import WAVELENGTHS_NM
 from configuration import Configuration
+from configuration.vocabulary import REC709_LUMINANCE
 from render_backend.light_spectrum import spectral_power
-from render_backend.model_fiber import curve_shapes
-from render_backend.render import build_scene, quality_preset, sample_fibers
+from render_backend.models.fiber import curve_shapes
+from render_backend.quality import quality_preset
+from render_backend.scene import build_scene
 from render_backend.scene_units import intensity_to_scene, to_scene
-from swatchlab.chart_simulation import DEFAULT_CAMERA, camera_sensitivities, luminance_weights
+from render_backend.visibility import sample_fibers
+from swatchlab.demo.chart import DEFAULT_CAMERA, camera_sensitivities, luminance_weights
 
 
 @dataclass(frozen=True)
@@ -95,7 +98,7 @@ def camera_gain(configuration: Configuration, camera: str = DEFAULT_CAMERA, spp:
         scene = _scene(mi, configuration, plane, resolution, spp, _film(mi, resolution, camera, rgb))
         images[rgb] = np.array(mi.render(scene, seed=0), dtype=np.float64)
         dr.sync_thread()
-    luminance = float((images[True] @ np.array([0.2126, 0.7152, 0.0722])).mean())
+    luminance = float((images[True] @ np.array(REC709_LUMINANCE)).mean())
     response = images[False].reshape(-1, 3).mean(axis=0)
     power = spectral_power(mi, configuration.light.spectrum, WAVELENGTHS_NM)
     expected = luminance * (power @ camera_sensitivities(camera)) / float(power @ luminance_weights())

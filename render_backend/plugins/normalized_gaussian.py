@@ -5,7 +5,7 @@
 
 where Q is the seed's degree-8 polynomial bound Q(theta) >= cos^2(theta), so that
 the integral of g_bar * cos^2 over [-pi/2, pi/2] is at most 1 (energy conservation).
-These are float64 numpy functions (radians); `render_backend.fiber_bcsdf` has the
+These are float64 numpy functions (radians); `render_backend.plugins.fiber_bcsdf` has the
 Dr.Jit versions the plugin runs.
 """
 

@@ -33,7 +33,7 @@ def register(mi) -> str:
         return PLUGIN_NAME
     import drjit as dr
 
-    from render_backend.fiber_bcsdf import with_fiber_lobes
+    from render_backend.plugins.fiber_bcsdf import with_fiber_lobes
 
     class FiberBCSDFPhase(mi.PhaseFunction):
         def __init__(self, props):

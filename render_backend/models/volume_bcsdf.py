@@ -11,9 +11,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from configuration import parameters_as_lists
-from render_backend.fabric_geometry import Fibers
-from render_backend.model_microflake import medium_shape
-from render_backend.voxel_grid import VoxelGrid, voxelise
+from render_backend.geometry.fabric_geometry import Fibers
+from render_backend.geometry.voxel_grid import VoxelGrid, voxelise
+from render_backend.models.medium import medium_shape
 
 INTEGRATOR = "volpath"
 
@@ -33,7 +33,7 @@ def volume_bcsdf_grid_shapes(mi, grid: VoxelGrid, parameters: dict, quality) -> 
 
 def volume_bcsdf_medium(mi, grid: VoxelGrid, parameters: dict, *, max_optical_depth: float | None = None) -> dict:
     """The medium shape of a grid (voxelised fibers or a scan) with these fiber parameters."""
-    from render_backend.bcsdf_phase import PLUGIN_NAME, register
+    from render_backend.plugins.bcsdf_phase import PLUGIN_NAME, register
 
     register(mi)
     phase = {"type": PLUGIN_NAME, **parameters_as_lists(parameters)}

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from configuration import Camera, Configuration, Light, SamplePlacement, Spectrum
-from render_backend.fitting import FitTarget
+from fit.targets import FitTarget
 
 # Fiber parameters the recovery tests and the convergence benchmark render their targets with: each
 # parameter well away from the cotton preset the fits start from.

@@ -12,7 +12,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from render_backend import model_fiber, model_microflake, model_volume_bcsdf
+from configuration.vocabulary import MODEL_NAMES
+from render_backend.models import fiber as model_fiber
+from render_backend.models import microflake as model_microflake
+from render_backend.models import volume_bcsdf as model_volume_bcsdf
 
 
 @dataclass(frozen=True)
@@ -37,6 +40,9 @@ MODELS: dict[str, AppearanceModel] = {
                         model_microflake.microflake_grid_shapes),
     )
 }  # fmt: skip
+
+
+assert tuple(MODELS) == MODEL_NAMES, "the registry's models are configuration.vocabulary.MODEL_NAMES"
 
 
 def appearance_model(name: str) -> AppearanceModel:

@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from configuration import MATERIAL_PRESETS
-from render_backend.fabric_geometry import WeaveSpec
+from render_backend.geometry.fabric_geometry import WeaveSpec
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,10 @@
 """The built-in demo capture session: a chart shot, a dark frame and sample shots of two materials, as DNGs.
 
 The chart shot is a spectral camera's photograph of the chart in the shot's own
-configuration (`swatchlab.chart_simulation`: measured camera sensitivities,
+configuration (`swatchlab.demo.chart`: measured camera sensitivities,
 the chart's spectra, the light's spectrum). The sample shots are photographs
 of a more detailed truth model than any the pipeline fits
-(`swatchlab.truth_simulation`: every fiber, Mitsuba's `hair` BSDF with its TRT
+(`swatchlab.demo.truth`: every fiber, Mitsuba's `hair` BSDF with its TRT
 lobe, a spectral render through the same camera's sensitivities), so the
 gallery shows real differences between the models. All go through the
 simulated sensor (`ingest.synthetic_capture`: shot and read noise, the Bayer
@@ -22,7 +22,7 @@ import numpy as np
 
 from ingest.dng_writer import DngExposure, write_dng
 from ingest.synthetic_capture import exposure_factor, mosaic_from_linear
-from swatchlab.truth_simulation import HairFiber
+from swatchlab.demo.truth import HairFiber
 
 REFERENCE = DngExposure(iso=100, exposure_s=1 / 60, f_number=8.0)
 BLACK_LEVELS = (512, 514, 510, 512)
@@ -121,8 +121,8 @@ def write_demo_session(folder: str | Path, *, truth_spp: int = TRUTH_SPP) -> Pat
     """Write the demo session (deterministic: the same bytes every time) into `folder`; `truth_spp` is the
     sample photographs' samples per pixel."""
     from ingest.manifest import load_session
-    from swatchlab.chart_simulation import simulate_chart_photo
-    from swatchlab.truth_simulation import truth_photos
+    from swatchlab.demo.chart import simulate_chart_photo
+    from swatchlab.demo.truth import truth_photos
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -15,6 +15,7 @@ from pathlib import Path
 from catalog import Workspace
 from catalog.workspace import RenderRecord
 from configuration import Configuration, MaterialSpec, parameters_as_lists
+from configuration.vocabulary import FIBER_PARAMETERS
 from ingest import parse_session
 from swatchlab.executors import DEFAULT_RETRIES, InProcess, JobFailed
 from swatchlab.jobs import RenderJob, run_render_job
@@ -44,11 +45,11 @@ class RenderOutcome:
 
 def material_parameters(spec: MaterialSpec) -> dict:
     """The fiber parameters a material renders with: its preset's, overridden by the manifest."""
-    from render_backend.fabric_presets import preset
+    from render_backend.geometry.fabric_presets import preset
 
     base = dict(preset(spec.preset).parameters) if spec.preset else {}
     base.update(spec.parameters)
-    missing = {"c_r", "beta_r_deg", "c_tt", "beta_tt_deg", "gamma_tt_deg"} - set(base)
+    missing = set(FIBER_PARAMETERS) - set(base)
     if missing:
         raise RenderJobError(
             f"material {spec.name!r}: no preset, and [materials.{spec.name}.parameters] lacks {', '.join(sorted(missing))}"
@@ -59,7 +60,7 @@ def material_parameters(spec: MaterialSpec) -> dict:
 def fabric_of(spec: MaterialSpec, root: Path):
     """What a material's fibers are made of, as `render` takes it: a preset name, a traced-fiber file
     (Path), or a `ScannedFabric`."""
-    from render_backend.voxel_grid import ScannedFabric
+    from render_backend.geometry.voxel_grid import ScannedFabric
 
     if spec.scanned:
         return ScannedFabric(root / spec.density_grid, root / (spec.orientation_grid or spec.density_grid),
@@ -88,7 +89,7 @@ def render_session(
     shot's result is already catalogued) or failed (after `retries` more attempts; the message says why).
     A shot the model cannot render (a scanned material for the fiber model) is skipped: `on_skip(file,
     why)`. Only this process writes the catalogue, each render as it arrives."""
-    from render_backend.appearance_models import appearance_model
+    from render_backend.models.registry import appearance_model
 
     model_spec = appearance_model(model)
     manifest = workspace.latest_manifest(session_name)

@@ -1,0 +1,51 @@
+"""The words every stage shares: the models, the splits, the metrics (and which way is better), the error images,
+the fiber parameters' names, and Rec. 709's luminance weights. One home, so no stage keeps a copy.
+
+Pure data: importable by every stage, the web gallery and remote workers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from configuration.materials import FIBER_PARAMETER_DOMAIN
+
+# The appearance models in the order the seed's evaluation shows them (photograph, then these);
+# `render_backend.models.registry` registers exactly these names.
+MODEL_NAMES: tuple[str, ...] = ("fiber", "volume-bcsdf", "microflake")
+
+# A sample shot is fitted to ("fit") or only judged ("holdout").
+SPLITS: tuple[str, ...] = ("fit", "holdout")
+
+# The fiber model's parameters as the manifest, the plugins and the catalogue name them.
+FIBER_PARAMETERS: tuple[str, ...] = tuple(FIBER_PARAMETER_DOMAIN)
+
+# Linear Rec. 709 / sRGB primaries, D65 white: Y = 0.2126 R + 0.7152 G + 0.0722 B (ITU-R BT.709-6, item 3.3).
+REC709_LUMINANCE: tuple[float, float, float] = (0.2126, 0.7152, 0.0722)
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One comparison metric: its catalogue name, the label tables print, which way is better, what it means."""
+
+    name: str
+    label: str
+    lower_is_better: bool
+    meaning: str
+
+
+METRICS: dict[str, Metric] = {
+    m.name: m
+    for m in (
+        Metric("rmse", "rmse", True, "root-mean-square difference of linear RGB over the sample region"),
+        Metric("relative_mse", "rel. mse", True, "mean of (render - photo)^2 / (photo^2 + eps): error as a share of the signal"),
+        Metric("ssim", "ssim", False, "structural similarity of the tone-mapped images (1: identical)"),
+        Metric("flip", "flip", True, "mean HDR-FLIP: the perceived difference when flipping between the two (0: none)"),
+        Metric("delta_e", "ΔE00", True, "CIEDE2000 between the mean colours of the sample region (about 1: just noticeable)"),
+    )
+}  # fmt: skip
+METRIC_NAMES: tuple[str, ...] = tuple(METRICS)
+
+# The error images of a comparison; the display-referred ones are shown as they are (no exposure, no tone map).
+ERROR_IMAGES: tuple[str, ...] = ("relative", "false_colour", "flip")
+DISPLAY_REFERRED_IMAGES: tuple[str, ...] = ("false_colour", "flip")

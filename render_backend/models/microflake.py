@@ -1,0 +1,64 @@
+"""Volume/microflake: the fibers voxelised into a heterogeneous medium with a fiber-like SGGX phase function.
+
+Per voxel, the SGGX matrix is the fiber-like S = (I - t t^T) + sigma^2 t t^T
+(t the voxel's fiber direction): flake normals lie across the fiber, so light
+reflects into the fiber's specular cone, and the projected area
+sqrt(w^T S w) is sin(w, t) up to sigma, the fibers' own cross-section. Its
+eigenvalues are 1, 1 and sigma^2 <= 1, so the medium's majorant holds. A voxel
+without a direction (empty, or a scan's zero vector) gets S = I: isotropic.
+The phase function is `render_backend.plugins.sggx_phase` (`fiber_sggx`), not
+Mitsuba's built-in `sggx`, whose sampling in Mitsuba 3.9.1 does not match its
+pdf for oblique incidence (see that module).
+
+From the fiber parameters (so that a fit carries over): sigma = sin(beta_R),
+the flakes spreading out of the fiber's normal plane by the R lobe's width;
+the single-scattering albedo per channel is C_R + (1 - C_R) C_TT, the fiber
+model's total albedo. The medium itself (extinction, the cap, the grid's
+filtering) is the volume models' shared one, `models.medium`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from render_backend.geometry.fabric_geometry import Fibers
+from render_backend.geometry.voxel_grid import VoxelGrid, voxelise
+from render_backend.models.medium import medium_shape
+
+INTEGRATOR = "volpath"
+
+
+def single_scattering_albedo(parameters: dict) -> list[float]:
+    c_r = np.broadcast_to(np.asarray(parameters["c_r"], dtype=np.float64), 3)
+    c_tt = np.broadcast_to(np.asarray(parameters["c_tt"], dtype=np.float64), 3)
+    return [float(v) for v in c_r + (1.0 - c_r) * c_tt]
+
+
+
+
+
+
+def microflake_shapes(mi, fibers: Fibers, parameters: dict, folder: Path, quality) -> dict:
+    """The scene's shapes: the fibers' voxel grid at the quality's voxel size as an SGGX medium."""
+    if fibers.count == 0:
+        return {}
+    return microflake_grid_shapes(mi, voxelise(fibers, quality.voxel_size_m), parameters, quality)
+
+
+def microflake_grid_shapes(mi, grid: VoxelGrid, parameters: dict, quality) -> dict:
+    """The scene's shapes for a grid (voxelised or scanned): the SGGX medium, capped as the quality says."""
+    return {"fabric_volume": microflake_medium(mi, grid, parameters, max_optical_depth=quality.max_voxel_optical_depth)}
+
+
+
+
+def microflake_medium(mi, grid: VoxelGrid, parameters: dict, *, max_optical_depth: float | None = None) -> dict:
+    """The medium shape of a grid (voxelised fibers or a scan) with these fiber parameters."""
+    from render_backend.plugins.sggx_phase import PLUGIN_NAME, register
+
+    register(mi)
+    phase = {"type": PLUGIN_NAME, "sigma": float(np.sin(np.radians(parameters["beta_r_deg"])))}
+    return medium_shape(mi, grid, phase, single_scattering_albedo(parameters), max_optical_depth=max_optical_depth,
+                        model="microflake")  # fmt: skip
