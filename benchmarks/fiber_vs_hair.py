@@ -92,12 +92,12 @@ def bsdf_call_cost(mi, parameters: dict, repeats: int, n: int = 1_000_000) -> di
     """Median ns for one sample() plus one eval_pdf() on random incident directions, after a warm-up."""
     import drjit as dr
 
-    from render_backend.plugins.fiber_bcsdf import PLUGIN_NAME
+    from render_backend.plugins import fiber_bcsdf
 
     rng = np.random.default_rng(0)
     plain = {k: list(v) if isinstance(v, tuple) else v for k, v in parameters.items()}
     costs = {}
-    for name, spec in (("fiber_bcsdf", {"type": PLUGIN_NAME, **plain}), ("hair", {"type": "hair"})):
+    for name, spec in (("fiber_bcsdf", {"type": fiber_bcsdf.PLUGIN.name, **plain}), ("hair", {"type": "hair"})):
         bsdf, context, runs = mi.load_dict(spec), mi.BSDFContext(), []
         for _ in range(repeats + 1):
             wi = rng.normal(size=(3, n))

@@ -25,8 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from catalog import Workspace
-from catalog.workspace import ImageRecord, RenderRecord
+from catalog import ComparisonRecord, ImageRecord, RenderRecord, Workspace
 from fit.synthetic_targets import apparatus_configuration
 
 WAIT_THUMBNAILS = "() => Array.from(document.images).every((img) => img.complete && img.naturalWidth > 0)"
@@ -35,35 +34,35 @@ WAIT_THUMBNAILS = "() => Array.from(document.images).every((img) => img.complete
 def build_workspace(root: Path, count: int) -> None:
     rng = np.random.default_rng(0)
     with Workspace(root) as ws:
-        _, manifest = ws.record_manifest("bench", str(root), 'name = "bench"', hashlib.sha256(b"bench").hexdigest())
+        _, manifest = ws.images.add_manifest("bench", str(root), 'name = "bench"', hashlib.sha256(b"bench").hexdigest())
         configuration = apparatus_configuration(60, 90, 60).to_dict()
         for index in range(count):
             material = ("wool", "silk")[index % 2]
             split = "holdout" if index % 5 == 0 else "fit"
-            shot = ws.record_shot(manifest, index, file=f"shot_{index:04d}.dng", role="sample", material=material,
-                                  split=split, configuration=configuration)  # fmt: skip
+            shot = ws.images.add_shot(manifest, index, file=f"shot_{index:04d}.dng", role="sample",
+                                      material=material, split=split, configuration=configuration)  # fmt: skip
             photo = (0.2 + 0.1 * rng.random((48, 64, 3))).astype(np.float32)
             render = (photo * (0.8 + 0.4 * rng.random((48, 64, 3)))).astype(np.float32)
             photo_sha, photo_bytes = ws.objects.put({"RGB": photo})
-            image_id = ws.add_image(ImageRecord(
+            image_id = ws.images.add(ImageRecord(
                 shot_id=shot, raw_sha256=hashlib.sha256(str(index).encode()).hexdigest(), raw_bytes=1, recipe={},
                 object_sha256=photo_sha, object_bytes=photo_bytes, mask_sha256=None, mask_bytes=0, width=64,
                 height=48, iso=100, exposure_s=0.01, f_number=8, scale=1, clipped_fraction=0, dark_image_id=None,
                 seconds=0))  # fmt: skip
             render_sha, render_bytes = ws.objects.put({"RGB": render})
-            render_id = ws.add_render(RenderRecord(
+            render_id = ws.renders.add(RenderRecord(
                 shot_id=shot, image_id=image_id, model="fiber", parameters={}, quality="preview", spp=16, seed=0,
                 width=64, height=48, seconds=1, noise=0.1, fibers_kept=1, control_points=4, variant="llvm_ad_rgb",
                 object_sha256=render_sha, object_bytes=render_bytes))  # fmt: skip
             maps = {name: ws.objects.put({"RGB": np.abs(render - photo).astype(np.float32) * k})
                     for k, name in enumerate(("relative", "false_colour", "flip"), start=1)}  # fmt: skip
-            ws.add_comparison({
-                "render_id": render_id, "image_id": image_id, "shot_id": shot, "calibration_id": None,
-                "model": "fiber", "split": split, "aligned": 0, "shift_y": 0.0, "shift_x": 0.0,
-                "rmse": float(rng.random()), "relative_mse": float(rng.random()), "relative_epsilon": 0.01,
-                "ssim": float(rng.random()), "ssim_exposure": 1.0, "flip": float(rng.random()),
-                "delta_e": float(10 * rng.random()), "pixels": 3072, "seconds": 0.0,
-            }, {"photo": (photo_sha, photo_bytes), **maps})  # fmt: skip
+            ws.comparisons.add(ComparisonRecord(
+                render_id=render_id, image_id=image_id, shot_id=shot, calibration_id=None,
+                model="fiber", split=split, aligned=False, shift_y=0.0, shift_x=0.0,
+                rmse=float(rng.random()), relative_mse=float(rng.random()), relative_epsilon=0.01,
+                ssim=float(rng.random()), ssim_exposure=1.0, flip=float(rng.random()),
+                delta_e=float(10 * rng.random()), pixels=3072, seconds=0.0,
+            ), {"photo": (photo_sha, photo_bytes), **maps})  # fmt: skip
 
 
 def main() -> None:
@@ -89,7 +88,7 @@ def main() -> None:
         time.sleep(0.05)
     base = f"http://127.0.0.1:{port}"
     with Workspace(folder / "ws", read_only=True) as ws:
-        shot_id = ws.images_of_session("bench")[7]["shot_id"]
+        shot_id = ws.images.of_session("bench")[7].shot_id
     pages = {
         "sessions": ("/", None),
         "session: 2 materials, 500 comparisons aggregated": ("/s/bench", WAIT_THUMBNAILS),

@@ -25,7 +25,7 @@ import numpy as np
 import rawpy
 
 from catalog import Workspace, write_exr
-from ingest import ingest_session, load_session
+from ingest import IngestSettings, ingest_session, load_session
 from ingest.dng_writer import DngExposure, write_dng
 from ingest.raw_decode import LINEAR_POSTPROCESS
 from ingest.synthetic_capture import mosaic_from_linear, weave_scene
@@ -86,10 +86,10 @@ def swatchlab_ingest(folder: Path, workspace_dir: Path, jobs: int, compression: 
     session = load_session(folder)
     with Workspace(workspace_dir) as workspace:
         cpu, started = _cpu_seconds(), time.perf_counter()
-        report = ingest_session(session, workspace, demosaic="full", jobs=jobs, compression=compression)
+        report = ingest_session(session, workspace, IngestSettings(demosaic="full", compression=compression, jobs=jobs))
         total = time.perf_counter() - started
         CORES_BUSY.setdefault(jobs, []).append((_cpu_seconds() - cpu) / total)
-        stored = workspace.db.execute("SELECT SUM(bytes), COUNT(*) FROM objects").fetchone()
+        stored = workspace.database.execute("SELECT SUM(bytes), COUNT(*) FROM objects").fetchone()
     assert report.failed == 0, [o.error for o in report.shots if o.error]
     return total, stored[0] / len(report.shots)
 

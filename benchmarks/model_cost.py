@@ -30,6 +30,7 @@ from render_backend.geometry.voxel_grid import voxelise
 from render_backend.models.registry import MODELS
 from render_backend.quality import quality_preset
 from render_backend.render import render
+from render_backend.settings import RenderSettings
 from render_backend.visibility import sample_fibers
 
 RESOLUTION = (64, 48)
@@ -44,8 +45,10 @@ def main() -> None:
     configuration = apparatus_configuration(60, 90, 60)
     parameters = PRESETS["cotton"].parameters
     preview = quality_preset("preview")
-    render(configuration, "microflake", parameters, preview, resolution=(8, 6), fabric="cotton", spp=4)  # warm-up
-    fiber = render(configuration, "fiber", parameters, preview, resolution=RESOLUTION, fabric="cotton", spp=256)
+    warm_up = RenderSettings(preview, spp=4)
+    render(configuration, "microflake", parameters, warm_up, resolution=(8, 6), fabric="cotton")  # warm-up
+    fiber = render(configuration, "fiber", parameters, RenderSettings(preview, spp=256), resolution=RESOLUTION,
+                   fabric="cotton")  # fmt: skip
     fibers = sample_fibers(configuration, "cotton", RESOLUTION, preview)
 
     rows, images = [], {}
@@ -53,8 +56,8 @@ def main() -> None:
         quality = replace(preview, voxel_size_m=size * 1e-6, max_voxel_optical_depth=None)
         grid = voxelise(fibers, quality.voxel_size_m)
         started = time.perf_counter()
-        result = render(configuration, "microflake", parameters, quality, resolution=RESOLUTION, fabric="cotton",
-                        spp=64)  # fmt: skip
+        result = render(configuration, "microflake", parameters, RenderSettings(quality, spp=64), resolution=RESOLUTION,
+                        fabric="cotton")  # fmt: skip
         seconds = time.perf_counter() - started
         images[size] = result.image
         memory = grid.sigma_t.nbytes + grid.orientation.nbytes  # what the medium holds
@@ -71,7 +74,8 @@ def main() -> None:
     for name in MODELS:
         spp, started = 4, time.perf_counter()
         while True:
-            result = render(configuration, name, parameters, preview, resolution=RESOLUTION, fabric="cotton", spp=spp)
+            result = render(configuration, name, parameters, RenderSettings(preview, spp=spp), resolution=RESOLUTION,
+                            fabric="cotton")  # fmt: skip
             if result.noise <= args.noise or spp >= 4096:
                 break
             spp *= 2

@@ -44,6 +44,7 @@ from configuration.sample_region import sample_region_mask
 from fit.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
 from render_backend.quality import QUALITIES
 from render_backend.render import render
+from render_backend.settings import RenderSettings
 
 MODELS = ("fiber", "volume-bcsdf", "microflake")
 DIALS = ("spp", "density", "voxel", "demosaic", "quality")
@@ -57,8 +58,8 @@ class Bench:
         self.rows: list[dict] = []
 
     def render(self, model: str, quality, spp: int, seed: int = 0):
-        return render(self.configuration, model, dict(KNOWN_PARAMETERS), quality, resolution=self.resolution,
-                      fabric="cotton", spp=spp, seed=seed)  # fmt: skip
+        return render(self.configuration, model, dict(KNOWN_PARAMETERS), RenderSettings(quality, spp=spp, seed=seed),
+                      resolution=self.resolution, fabric="cotton")  # fmt: skip
 
     def timed(self, model: str, quality, spp: int):
         """(result, seconds) after a warm-up render of the same scene at 2 spp."""
@@ -117,8 +118,8 @@ def demosaic_dial(bench: Bench) -> None:
     from ingest.synthetic_capture import mosaic_from_linear
 
     width, height = 2 * bench.resolution[0], 2 * bench.resolution[1]
-    truth = render(bench.configuration, "fiber", dict(KNOWN_PARAMETERS), "preview", resolution=(width, height),
-                   fabric="cotton", spp=256).image.astype(np.float64)  # fmt: skip
+    truth = render(bench.configuration, "fiber", dict(KNOWN_PARAMETERS), RenderSettings("preview", spp=256),
+                   resolution=(width, height), fabric="cotton").image.astype(np.float64)  # fmt: skip
     scale = 0.8 / max(float(np.percentile(truth, 99.5)), 1e-9)
     truth = np.clip(truth * scale, 0, 1)
     black, white = (512, 512, 512, 512), 16383

@@ -1,4 +1,4 @@
-"""Colour calibration: finding and sampling the chart, and the white-constrained colour matrix (seed Section 4)."""
+"""Colour calibration: finding and sampling the chart, and the white-constrained colour matrix (Khungurn et al. 2015, supplementary Section 4)."""
 
 from calib.chart_detection import (
     PATCH_NAMES,

@@ -59,11 +59,13 @@ class CalibrationResult:
     rendered: PatchSamples
     render_seconds: float
     calibrated_rgb: np.ndarray = field(repr=False)  # 24 x 3, render colour space
+    objective: str = "lsq"  # what the matrix minimised (solve_white_constrained's objective)
 
     def to_dict(self, shot: str) -> dict:
         return {
             "shot": shot,
             "matrix": self.matrix.tolist(),
+            "objective": self.objective,
             "anchor_index": self.anchor_index,
             "anchor_warning": self.anchor_warning,
             "white_residual": self.white_residual,
@@ -114,8 +116,11 @@ def _stats(values: np.ndarray) -> dict:
 
 
 def calibrate_chart(image: np.ndarray, clipped: np.ndarray | None, configuration, *, spp: int = 64,
-                    seed: int = 0) -> CalibrationResult:  # fmt: skip
-    """The whole of the seed's Section 4 for one linear chart photograph (H x W x 3) and its configuration."""
+                    seed: int = 0, objective: str = "lsq") -> CalibrationResult:  # fmt: skip
+    """The whole of Khungurn et al. 2015, supplementary Section 4, for one linear chart photograph (H x W x 3) and its configuration.
+
+    `objective`: what the white-exact matrix minimises over the other patches (`solve_white_constrained`):
+    "lsq" the squared error in linear RGB, "ciede2000" the mean ΔE00 in this report's own Lab."""
     import colour
 
     detection = detect_chart(image, corners_px=configuration.chart.corners_px)
@@ -143,13 +148,14 @@ def calibrate_chart(image: np.ndarray, clipped: np.ndarray | None, configuration
         anchor = max(candidates, key=lambda i: _luminance(rendered.mean[i]))
         warning = f"the white patch is excluded ({reasons[WHITE_INDEX]}); anchored on {PATCH_NAMES[anchor]}"
     indices = np.flatnonzero(valid)
-    matrix = solve_white_constrained(
-        photo.mean[indices], rendered.mean[indices], int(np.flatnonzero(indices == anchor)[0])
-    )
-    calibrated = photo.mean @ matrix.T
-
     # Lab scale: the rendered white (or the anchor, scaled by the reference's ratio) at its reference Y.
     white_y = _luminance(rendered.mean[WHITE_INDEX]) / _white_reference_y(configuration.chart.reference)
+    matrix = solve_white_constrained(
+        photo.mean[indices], rendered.mean[indices], int(np.flatnonzero(indices == anchor)[0]),
+        objective=objective, reference_white=white_y,
+    )  # fmt: skip
+    calibrated = photo.mean @ matrix.T
+
     lab_render = rec709_to_lab(rendered.mean, white_y)
     delta_after = colour.delta_E(rec709_to_lab(calibrated, white_y), lab_render, method="CIE 2000")
     # Before: the camera's raw RGB read as Rec.709, brought to the render's white luminance.
@@ -180,4 +186,5 @@ def calibrate_chart(image: np.ndarray, clipped: np.ndarray | None, configuration
         rendered=rendered,
         render_seconds=reference.seconds,
         calibrated_rgb=calibrated,
+        objective=objective,
     )

@@ -81,7 +81,7 @@ MIGRATIONS: tuple[str, ...] = (
     );
     CREATE INDEX renders_by_shot ON renders(shot_id, model);
     """,
-    # 2 -> 3: colour calibrations of chart shots (the seed's white-constrained matrix).
+    # 2 -> 3: colour calibrations of chart shots (Khungurn et al. 2015, supplementary Section 4: the white-constrained matrix).
     """
     CREATE TABLE calibrations (
         id              INTEGER PRIMARY KEY,

@@ -1,6 +1,6 @@
 """How a session names a material: a preset of the fiber model, or traced geometry, with parameter overrides.
 
-The parameter domain is the seed's Section 3 (the ranges of the rescaling
+The parameter domain is Khungurn et al. 2015, supplementary Section 3 (the ranges of the rescaling
 curves), with beta_TT narrowed to [10 deg, 45 deg] as the paper states.
 """
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from configuration.materials import FIBER_PARAMETER_DOMAIN
 
-# The appearance models in the order the seed's evaluation shows them (photograph, then these);
+# The appearance models in the order Khungurn et al. 2015's evaluation shows them (supplementary Section 5) (photograph, then these);
 # `render_backend.models.registry` registers exactly these names.
 MODEL_NAMES: tuple[str, ...] = ("fiber", "volume-bcsdf", "microflake")
 

@@ -20,36 +20,9 @@ import numpy as np
 
 from fit.gradient import PrbScenes, loss_and_gradient
 from fit.optimiser import Adam
-from fit.parameters import PARAMETERISATIONS, from_vector, project, to_vector, value_derivative
+from fit.parameters import from_vector, project, to_vector, value_derivative
+from fit.settings import FitSettings
 from fit.targets import FitTarget
-from render_backend.quality import Quality, quality_preset
-
-
-@dataclass(frozen=True)
-class FitSettings:
-    """The dials of a fit. The learning rate ramps up linearly over `warmup_iterations` (Adam's first
-    steps are full-size whatever the gradient's noise, and one noisy step can throw a weakly seen
-    parameter against its bound), then decays exponentially to `final_lr_fraction` of itself."""
-
-    iterations: int = 40
-    learning_rate: float = 0.05
-    final_lr_fraction: float = 0.1
-    warmup_iterations: int = 5
-    parameterisation: str = "rescaled"
-    quality: str | Quality = "preview"
-    spp: int = 8
-    seed: int = 0
-    geometry_seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.parameterisation not in PARAMETERISATIONS:
-            raise ValueError(f"parameterisation {self.parameterisation!r}: expected one of {PARAMETERISATIONS}")
-        if self.iterations < 1:
-            raise ValueError(f"iterations {self.iterations}: expected at least 1")
-        if self.spp < 1:
-            raise ValueError(f"spp {self.spp}: expected at least 1")
-        if not (self.learning_rate > 0 and math.isfinite(self.learning_rate)):
-            raise ValueError(f"learning rate {self.learning_rate}: expected a positive number")
 
 
 @dataclass
@@ -84,7 +57,7 @@ def fit(
     targets: list[FitTarget],
     fabric: str | Path,
     initial: dict,
-    settings: FitSettings = FitSettings(),
+    settings: FitSettings,
     *,
     on_step: Callable[[FitStep], None] | None = None,
 ) -> FitResult:
@@ -95,7 +68,7 @@ def fit(
     if not targets:
         raise ValueError("fit: no targets (the material has no fit shots?)")
     mi = load_mitsuba()
-    quality = settings.quality if isinstance(settings.quality, Quality) else quality_preset(settings.quality)
+    quality = settings.preset
     kind = settings.parameterisation
     x = project(to_vector(initial, kind), kind)
     started = time.perf_counter()

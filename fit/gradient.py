@@ -27,29 +27,32 @@ from render_backend.visibility import sample_fibers
 
 
 class PrbScenes:
-    """prb scenes of the targets; targets under one camera (and resolution) share a scene, only the light moves."""
+    """The prb scenes of one fit's targets, all built up front and owned by that fit (not a cache: every step
+    sets the scenes' parameters and moves their lights, so they are never shared with other renders).
+    Targets under one camera, sample placement and resolution share a scene; only the light moves."""
 
     def __init__(self, mi, targets: list[FitTarget], initial: dict, quality: Quality, spp: int, geometry_seed: int,
                  fabric: str | Path) -> None:  # fmt: skip
         self.mi = mi
-        self.by_key: dict = {}
-        self.keys = []
-        for target in targets:
-            key = (target.configuration.camera, target.configuration.sample, target.resolution)
-            if key not in self.by_key:
-                fibers = sample_fibers(target.configuration, fabric, target.resolution, quality, seed=geometry_seed)
-                if fibers.count == 0:
-                    raise ValueError(f"fit target {target.name!r}: the camera sees no fibers of the sample")
-                with tempfile.TemporaryDirectory(prefix="swatchlab-fit-") as folder:
-                    shapes = fiber_shapes(mi, fibers, initial, Path(folder))
-                    scene = build_scene(mi, target.configuration, shapes, target.resolution, quality, spp,
-                                        integrator="prb")  # fmt: skip
-                self.by_key[key] = scene
-            self.keys.append(key)
+        views = [(t.configuration.camera, t.configuration.sample, t.resolution) for t in targets]
+        distinct = list(dict.fromkeys(views))  # in order of first appearance
+        self.view_of = [distinct.index(view) for view in views]  # target index -> index into self.scenes
+        self.scenes = [self._build(targets[views.index(view)], initial, quality, spp, geometry_seed, fabric)
+                       for view in distinct]  # fmt: skip
         self.tensors = [target.tensors(mi) for target in targets]
 
+    def _build(self, target: FitTarget, initial: dict, quality: Quality, spp: int, geometry_seed: int, fabric):
+        mi = self.mi
+        fibers = sample_fibers(target.configuration, fabric, target.resolution, quality, seed=geometry_seed)
+        if fibers.count == 0:
+            raise ValueError(f"fit target {target.name!r}: the camera sees no fibers of the sample")
+        with tempfile.TemporaryDirectory(prefix="swatchlab-fit-") as folder:
+            shapes = fiber_shapes(mi, fibers, initial, Path(folder))
+            return build_scene(mi, target.configuration, shapes, target.resolution, quality, spp, integrator="prb")
+
     def scene(self, index: int):
-        return self.by_key[self.keys[index]]
+        """The scene of target `index`."""
+        return self.scenes[self.view_of[index]]
 
 
 def _set_parameters(mi, scene, parameters: dict):

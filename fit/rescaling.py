@@ -1,4 +1,4 @@
-"""The seed's parameter rescaling curves (Section 3): each fiber parameter p through r_p into [0, 1].
+"""The parameter rescaling curves of Khungurn et al. 2015 (supplementary Section 3): each fiber parameter p through r_p into [0, 1].
 
 r_p passes through (c_i, (i - 1) / 8) for the increasing sequence c_1 .. c_9,
 with c_i = a + b m^(i-1) for i = 2 .. 8 (C_R uses 1 - (a + b m^(i-1))) and c_1,
@@ -6,7 +6,7 @@ c_9 the domain's bounds. One learning rate then suits every parameter.
 
 Between the c_i, r_p is piecewise linear. Why: its inverse is exact and
 closed-form (round trips hold to rounding), it is monotone by construction,
-and its kinks sit at the seed's own evaluation points, the only shape the seed
+and its kinks sit at the paper's own evaluation points, the only shape the paper
 specifies; a monotone cubic would add smoothness the table does not claim, and
 need a root-finder to invert.
 
@@ -24,7 +24,7 @@ _POINTS = 9
 
 @dataclass(frozen=True)
 class Curve:
-    """One parameter's rescaling: the seed's constants, the knots c_1..c_9, and the fit's clamp."""
+    """One parameter's rescaling: the paper's constants, the knots c_1..c_9, and the fit's clamp."""
 
     name: str
     a: float
@@ -49,11 +49,11 @@ CURVES: dict[str, Curve] = {
     for curve in (
         Curve("c_r", a=1.02296, b=-0.032255, m=1.5403, low=0.001, high=0.999, complement=True),
         Curve("beta_r_deg", a=-7.0, b=8.0, m=1.1, low=1.0, high=10.0),
-        # The seed prints b = -1.02197, m = 0.64922: C_R's b m^8 and 1/m rounded to five digits. Its
+        # The paper prints b = -1.02197, m = 0.64922: C_R's b m^8 and 1/m rounded to five digits. Its
         # table follows the unrounded values (C_TT's c_i = 1 - C_R's c_(10-i)); the rounded ones miss
         # the printed c_i by up to 7e-6, so the unrounded ones are used.
         Curve("c_tt", a=1.02296, b=-0.032255 * 1.5403**8, m=1 / 1.5403, low=0.001, high=0.999),
-        # The seed: the curve uses 1..45 deg, but the optimisation clamps beta_TT to >= 10 deg.
+        # The paper: the curve uses 1..45 deg, but the optimisation clamps beta_TT to >= 10 deg.
         Curve("beta_tt_deg", a=-0.91, b=1.9, m=1.5, low=1.0, high=45.0, fit_low=10.0),
         Curve("gamma_tt_deg", a=-0.91, b=1.9, m=1.5, low=1.0, high=45.0),
     )
@@ -104,6 +104,6 @@ def fit_bounds_unit(name: str) -> tuple[float, float]:
 
 
 def clamp_for_fit(name: str, u):
-    """u projected onto the fit's bounds (the seed's beta_TT >= 10 deg; otherwise [0, 1])."""
+    """u projected onto the fit's bounds (the paper's beta_TT >= 10 deg; otherwise [0, 1])."""
     low, high = fit_bounds_unit(name)
     return np.clip(np.asarray(u, dtype=float), low, high)

@@ -56,16 +56,19 @@ def synthetic_targets(
     quality: str = "preview",
     seed: int = 10_000,
 ) -> list[FitTarget]:
-    """One target per apparatus configuration, rendered with `truth` at `spp` (seed far from a fit's)."""
+    """One target per apparatus configuration, rendered with `truth` at `spp` (seed far from a fit's); the
+    configurations share the camera's scene through a `SceneCache` of this call's."""
     from configuration.sample_region import sample_region_mask
     from render_backend.render import render
+    from render_backend.scene_cache import SceneCache
+    from render_backend.settings import RenderSettings
 
     targets = []
-    scenes: dict = {}
+    scenes = SceneCache()
     for index, angles in enumerate(apparatus):
         configuration = apparatus_configuration(*angles)
-        result = render(configuration, "fiber", truth, quality, resolution=resolution, fabric=fabric,
-                        seed=seed + index, spp=spp, scenes=scenes)  # fmt: skip
+        settings = RenderSettings(quality, spp=spp, seed=seed + index)
+        result = render(configuration, "fiber", truth, settings, resolution=resolution, fabric=fabric, scenes=scenes)
         weight = sample_region_mask(configuration, resolution).astype(np.float64)
         targets.append(FitTarget(configuration, result.image.astype(np.float64), weight, name=f"config {angles}"))
     return targets

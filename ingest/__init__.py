@@ -2,7 +2,7 @@
 
 from ingest.exposure import exposure_scale, resolve_exposure
 from ingest.manifest import CaptureSession, Exposure, ManifestError, Shot, load_session, parse_session
-from ingest.pipeline import IngestReport, ShotOutcome, ingest_session
+from ingest.pipeline import IngestReport, IngestSettings, ShotOutcome, ingest_session
 from ingest.raw_decode import DEMOSAIC_MODES, LinearImage, RawDecodeError, RawFile
 
 __all__ = [
@@ -10,6 +10,7 @@ __all__ = [
     "CaptureSession",
     "Exposure",
     "IngestReport",
+    "IngestSettings",
     "LinearImage",
     "ManifestError",
     "RawDecodeError",

@@ -104,32 +104,8 @@ class _Ifd:
         return head + struct.pack("<I", 0) + extra
 
 
-def write_dng(
-    path: str | os.PathLike,
-    mosaic: np.ndarray,
-    *,
-    cfa_pattern: str = "RGGB",
-    black_levels: tuple[int, int, int, int] = (512, 512, 512, 512),
-    white_level: int = 16383,
-    exposure: DngExposure = DngExposure(),
-    color_matrix=DEFAULT_COLOR_MATRIX,
-    as_shot_neutral: tuple[float, float, float] = (0.5, 1.0, 0.7),
-    camera_model: str = "swatchlab synthetic",
-) -> Path:
-    """Write `mosaic` (uint16, H x W, even sizes) as an uncompressed DNG; atomic (temp + rename).
-
-    `black_levels` are per CFA position in row-major order of the 2x2 repeat
-    (BlackLevelRepeatDim 2x2), `white_level` the saturation value.
-    """
-    mosaic = np.asarray(mosaic)
-    if mosaic.ndim != 2 or mosaic.shape[0] % 2 or mosaic.shape[1] % 2:
-        raise ValueError(f"mosaic: expected an H x W array with even sizes, got shape {mosaic.shape}")
-    if mosaic.dtype != np.uint16:
-        raise ValueError(f"mosaic: expected uint16, got {mosaic.dtype}")
-    height, width = mosaic.shape
-    pattern = cfa_channel_map(cfa_pattern).ravel().tolist()
-    data = np.ascontiguousarray(mosaic, dtype="<u2").tobytes()
-
+def _exif_ifd(exposure: DngExposure) -> _Ifd:
+    """The EXIF sub-IFD: ExposureTime, FNumber, ISO (LibRaw reads a DNG's ISO only from here)."""
     exif = _Ifd()
     if exposure.exposure_s is not None:
         exif.add_rationals(33434, [exposure.exposure_s])
@@ -138,7 +114,13 @@ def write_dng(
     if exposure.iso is not None:
         exif.add(34855, _SHORT, [int(exposure.iso)])
     exif.add(36864, _UNDEFINED, list(b"0230"))  # ExifVersion
+    return exif
 
+
+def _dng_bytes(data: bytes, width: int, height: int, pattern: list[int], *, black_levels, white_level: int,
+               exposure: DngExposure, color_matrix, as_shot_neutral, camera_model: str) -> bytes:  # fmt: skip
+    """The whole file: header | image data | IFD0 (the DNG tags) | EXIF IFD."""
+    exif = _exif_ifd(exposure)
     ifd0 = _Ifd()
     ifd0.add(254, _LONG, 0)
     ifd0.add(256, _LONG, width)
@@ -183,6 +165,38 @@ def write_dng(
     blob += ifd0.pack(ifd0_offset)
     blob += b"\0" * (exif_offset - len(blob))
     blob += exif.pack(exif_offset)
+    return bytes(blob)
+
+
+def write_dng(
+    path: str | os.PathLike,
+    mosaic: np.ndarray,
+    *,
+    cfa_pattern: str = "RGGB",
+    black_levels: tuple[int, int, int, int] = (512, 512, 512, 512),
+    white_level: int = 16383,
+    exposure: DngExposure = DngExposure(),
+    color_matrix=DEFAULT_COLOR_MATRIX,
+    as_shot_neutral: tuple[float, float, float] = (0.5, 1.0, 0.7),
+    camera_model: str = "swatchlab synthetic",
+) -> Path:
+    """Write `mosaic` (uint16, H x W, even sizes) as an uncompressed DNG; atomic (temp + rename).
+
+    `black_levels` are per CFA position in row-major order of the 2x2 repeat
+    (BlackLevelRepeatDim 2x2), `white_level` the saturation value.
+    """
+    mosaic = np.asarray(mosaic)
+    if mosaic.ndim != 2 or mosaic.shape[0] % 2 or mosaic.shape[1] % 2:
+        raise ValueError(f"mosaic: expected an H x W array with even sizes, got shape {mosaic.shape}")
+    if mosaic.dtype != np.uint16:
+        raise ValueError(f"mosaic: expected uint16, got {mosaic.dtype}")
+    height, width = mosaic.shape
+    pattern = cfa_channel_map(cfa_pattern).ravel().tolist()
+    data = np.ascontiguousarray(mosaic, dtype="<u2").tobytes()
+
+    blob = _dng_bytes(data, width, height, pattern, black_levels=black_levels, white_level=white_level,
+                      exposure=exposure, color_matrix=color_matrix, as_shot_neutral=as_shot_neutral,
+                      camera_model=camera_model)  # fmt: skip
 
     target = Path(path)
     tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")

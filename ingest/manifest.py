@@ -390,6 +390,94 @@ def _read_exposure(table, where: str, problems: _Problems, *, required: bool) ->
     }
 
 
+@dataclass(frozen=True)
+class _SessionDefaults:
+    """What every shot of a manifest inherits: the session folder, the materials, the sample's size, and the
+    session-level camera, light and chart tables."""
+
+    root: Path
+    materials: dict
+    sample_size: tuple | None
+    camera: dict | None
+    light: dict | None
+    chart: dict | None
+
+
+def _check_shot_fields(fields: _Fields, where: str, role, material, split, file, defaults: _SessionDefaults,
+                       seen_files: dict[str, int], index: int, problems: _Problems) -> None:  # fmt: skip
+    """The rules between a shot's fields: unique files inside the folder, what each role has and lacks."""
+    if file is not None:
+        if file in seen_files:
+            problems.add(f"{where}.file", f"{file!r} is already shots[{seen_files[file]}]")
+        seen_files[file] = index
+        if Path(file).is_absolute() or ".." in Path(file).parts:
+            problems.add(f"{where}.file", f"expected a path inside the session folder, got {file!r}")
+    if role == "sample":
+        if material is None and not fields.has("material"):
+            problems.add(f"{where}.material", "missing (required for a sample shot)")
+        elif material is not None and material not in defaults.materials:
+            known = ", ".join(sorted(defaults.materials)) or "none defined"
+            problems.add(f"{where}.material", f"{material!r} is not in [materials] ({known})")
+        if split is None and not fields.has("split"):
+            problems.add(f"{where}.split", "missing (required for a sample shot: fit or holdout)")
+    else:
+        for key in ("material", "split", "sample"):
+            if fields.has(key):
+                problems.add(f"{where}.{key}", f"only sample shots have a {key}")
+    if role != "chart" and fields.has("chart"):
+        problems.add(f"{where}.chart", "only chart shots have a chart placement")
+    if role == "dark":
+        for key in ("camera", "light"):
+            if fields.has(key):
+                problems.add(f"{where}.{key}", "dark frames have no configuration")
+
+
+def _read_shot_configuration(fields: _Fields, where: str, role: str, defaults: _SessionDefaults,
+                             problems: _Problems) -> Configuration | None:  # fmt: skip
+    """A chart or sample shot's configuration: the session's camera, light (and chart) with the shot's
+    overrides; None for a dark frame or when a part of it is at fault (the fault is in `problems`)."""
+    if role not in ("chart", "sample"):
+        return None
+    camera_table = _merge(defaults.camera, fields.subtable("camera"), _INTRINSIC_KEYS)
+    light_table = _merge(defaults.light, fields.subtable("light"))
+    # A fault in an inherited default is reported where it was written, once.
+    camera = _read_camera(camera_table, f"{where}.camera" if fields.has("camera") else "camera", problems)
+    light = _read_light(light_table, f"{where}.light" if fields.has("light") else "light", defaults.root, problems)
+    sample = chart = None
+    if role == "sample":
+        sample_fields = _Fields(fields.subtable("sample") or {}, f"{where}.sample", ("rotation_deg",), problems)
+        rotation = sample_fields.number("rotation_deg", low=-360.0, high=360.0) if sample_fields.has("rotation_deg") else 0.0
+        if defaults.sample_size is not None and rotation is not None:
+            sample = SamplePlacement(size_m=defaults.sample_size, rotation_deg=rotation)
+    else:
+        chart = _read_chart(_merge(defaults.chart, fields.subtable("chart")), f"{where}.chart", problems)
+    if camera and light and (sample or chart):
+        return Configuration(camera=camera, light=light, sample=sample, chart=chart)
+    return None
+
+
+def _read_shot(index: int, table, defaults: _SessionDefaults, seen_files: dict[str, int], problems: _Problems) -> Shot:
+    """One [[shots]] entry, its problems added to `problems`."""
+    where = f"shots[{index}]"
+    fields = _Fields(table, where, ("file", "role", "material", "split", "camera", "light", "chart", "sample", "exposure"),
+                     problems)  # fmt: skip
+    file = fields.text("file", required=True)
+    role = fields.text("role", required=True, choices=ROLES)
+    material = fields.text("material")
+    split = fields.text("split", choices=SPLITS)
+    _check_shot_fields(fields, where, role, material, split, file, defaults, seen_files, index, problems)
+    exposure = _read_exposure(fields.subtable("exposure") or {}, f"{where}.exposure", problems, required=False)
+    return Shot(
+        index=index,
+        file=file or "",
+        role=role or "",
+        material=material if role == "sample" else None,
+        split=split if role == "sample" else None,
+        configuration=_read_shot_configuration(fields, where, role, defaults, problems),
+        exposure=ExposureOverride(**exposure),
+    )
+
+
 def load_session(session_dir: str | Path) -> CaptureSession:
     """Parse and validate SESSION_DIR/session.toml; raises ManifestError listing every problem."""
     root = Path(session_dir).resolve()
@@ -426,9 +514,6 @@ def parse_session(raw_bytes: bytes, root: str | Path) -> CaptureSession:
     reference = _read_exposure(data.get("reference_exposure", {}), "reference_exposure", problems, required=True)
     apparatus = _Fields(data.get("apparatus", {}), "apparatus", ("sample_size_m",), problems)
     sample_size = apparatus.vector("sample_size_m", 2, required=True, positive=True)
-    camera_defaults = top.subtable("camera")
-    light_defaults = top.subtable("light")
-    chart_defaults = top.subtable("chart")
 
     materials: dict[str, MaterialSpec] = {}
     for material_name, table in (top.subtable("materials") or {}).items():
@@ -436,82 +521,14 @@ def parse_session(raw_bytes: bytes, root: str | Path) -> CaptureSession:
         if spec is not None:
             materials[material_name] = spec
 
-    shots: list[Shot] = []
     raw_shots = data.get("shots")
     if not isinstance(raw_shots, list) or not raw_shots:
         problems.add("shots", "expected at least one [[shots]] entry")
         raw_shots = []
+    defaults = _SessionDefaults(root, materials, sample_size, top.subtable("camera"), top.subtable("light"),
+                                top.subtable("chart"))  # fmt: skip
     seen_files: dict[str, int] = {}
-    for index, table in enumerate(raw_shots):
-        where = f"shots[{index}]"
-        fields = _Fields(
-            table,
-            where,
-            ("file", "role", "material", "split", "camera", "light", "chart", "sample", "exposure"),
-            problems,
-        )
-        file = fields.text("file", required=True)
-        role = fields.text("role", required=True, choices=ROLES)
-        material = fields.text("material")
-        split = fields.text("split", choices=SPLITS)
-        if file is not None:
-            if file in seen_files:
-                problems.add(f"{where}.file", f"{file!r} is already shots[{seen_files[file]}]")
-            seen_files[file] = index
-            if Path(file).is_absolute() or ".." in Path(file).parts:
-                problems.add(f"{where}.file", f"expected a path inside the session folder, got {file!r}")
-        if role == "sample":
-            if material is None and not fields.has("material"):
-                problems.add(f"{where}.material", "missing (required for a sample shot)")
-            elif material is not None and material not in materials:
-                known = ", ".join(sorted(materials)) or "none defined"
-                problems.add(f"{where}.material", f"{material!r} is not in [materials] ({known})")
-            if split is None and not fields.has("split"):
-                problems.add(f"{where}.split", "missing (required for a sample shot: fit or holdout)")
-        else:
-            for key in ("material", "split", "sample"):
-                if fields.has(key):
-                    problems.add(f"{where}.{key}", f"only sample shots have a {key}")
-        if role != "chart" and fields.has("chart"):
-            problems.add(f"{where}.chart", "only chart shots have a chart placement")
-        if role == "dark":
-            for key in ("camera", "light"):
-                if fields.has(key):
-                    problems.add(f"{where}.{key}", "dark frames have no configuration")
-
-        exposure = _read_exposure(fields.subtable("exposure") or {}, f"{where}.exposure", problems, required=False)
-        configuration = None
-        if role in ("chart", "sample"):
-            camera_table = _merge(camera_defaults, fields.subtable("camera"), _INTRINSIC_KEYS)
-            light_table = _merge(light_defaults, fields.subtable("light"))
-            # A fault in an inherited default is reported where it was written, once.
-            camera = _read_camera(camera_table, f"{where}.camera" if fields.has("camera") else "camera", problems)
-            light = _read_light(light_table, f"{where}.light" if fields.has("light") else "light", root, problems)
-            sample = chart = None
-            if role == "sample":
-                sample_fields = _Fields(fields.subtable("sample") or {}, f"{where}.sample", ("rotation_deg",), problems)
-                rotation = (
-                    sample_fields.number("rotation_deg", low=-360.0, high=360.0)
-                    if sample_fields.has("rotation_deg")
-                    else 0.0
-                )
-                if sample_size is not None and rotation is not None:
-                    sample = SamplePlacement(size_m=sample_size, rotation_deg=rotation)
-            else:
-                chart = _read_chart(_merge(chart_defaults, fields.subtable("chart")), f"{where}.chart", problems)
-            if camera and light and (sample or chart):
-                configuration = Configuration(camera=camera, light=light, sample=sample, chart=chart)
-        shots.append(
-            Shot(
-                index=index,
-                file=file or "",
-                role=role or "",
-                material=material if role == "sample" else None,
-                split=split if role == "sample" else None,
-                configuration=configuration,
-                exposure=ExposureOverride(**exposure),
-            )
-        )
+    shots = [_read_shot(index, table, defaults, seen_files, problems) for index, table in enumerate(raw_shots)]
 
     # A camera or light problem in the session defaults repeats for every shot: say it once.
     unique = list(dict.fromkeys(problems.items))

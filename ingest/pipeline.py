@@ -24,8 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from catalog import ObjectStore, Workspace
-from catalog.workspace import ImageRecord
+from catalog import ImageRecord, ObjectStore, Workspace
 from ingest.exposure import exposure_scale, resolve_exposure
 from ingest.manifest import CaptureSession, Exposure, ExposureOverride, Shot
 from ingest.raw_decode import CLIP_FRACTION, LinearImage, RawDecodeError, RawFile
@@ -242,21 +241,42 @@ def _run_tasks(tasks: list[ShotTask], jobs: int) -> Iterable[ShotResult]:
                 yield ShotResult(futures[future].index, error="the worker process died while decoding it")
 
 
+@dataclass(frozen=True)
+class IngestSettings:
+    """The dials of an ingest, the one source of their defaults: `demosaic` "full" (LibRaw AHD) or "half"
+    (2x2 CFA superpixels, quarter resolution), the stored images' EXR `compression` (all lossless), and
+    `jobs`, how many shots decode at once (above 1, in as many spawned worker processes)."""
+
+    demosaic: str = "full"
+    compression: str = "none"
+    jobs: int = 1
+
+    def __post_init__(self) -> None:
+        from catalog.exr_io import COMPRESSIONS
+        from ingest.raw_decode import DEMOSAIC_MODES
+
+        if self.demosaic not in DEMOSAIC_MODES:
+            raise ValueError(f"demosaic {self.demosaic!r}: expected one of {', '.join(DEMOSAIC_MODES)}")
+        if self.compression not in COMPRESSIONS:
+            raise ValueError(f"compression {self.compression!r}: expected one of {', '.join(COMPRESSIONS)}")
+        if self.jobs < 1:
+            raise ValueError(f"jobs {self.jobs}: expected at least 1")
+
+
 def ingest_session(
     session: CaptureSession,
     workspace: Workspace,
+    settings: IngestSettings = IngestSettings(),
     *,
-    demosaic: str = "half",
-    jobs: int = 1,
-    compression: str = "none",
     on_progress: Callable[[ShotOutcome], None] | None = None,
 ) -> IngestReport:
-    """Ingest every shot of `session`; failed shots are reported, the good ones kept."""
+    """Ingest every shot of `session` as `settings` says; failed shots are reported, the good ones kept."""
+    demosaic, compression, jobs = settings.demosaic, settings.compression, settings.jobs
     started = time.perf_counter()
     workspace.objects.sweep_temporaries()
-    session_id, manifest_id = workspace.record_manifest(session.name, str(session.root), session.text, session.sha256)
+    session_id, manifest_id = workspace.images.add_manifest(session.name, str(session.root), session.text, session.sha256)
     shot_ids = {
-        shot.index: workspace.record_shot(
+        shot.index: workspace.images.add_shot(
             manifest_id,
             shot.index,
             file=shot.file,
@@ -272,7 +292,9 @@ def ingest_session(
     by_index = {shot.index: shot for shot in session.shots}
 
     def make_task(shot: Shot) -> ShotTask:
-        known = frozenset((row["raw_sha256"], row["recipe"]) for row in workspace.images_of_file(session_id, shot.file))
+        known = frozenset(
+            (image.raw_sha256, recipe_key(image.recipe)) for image in workspace.images.of_file(session_id, shot.file)
+        )
         return ShotTask(
             index=shot.index,
             file=shot.file,
@@ -288,7 +310,7 @@ def ingest_session(
 
     for dark_phase in (True, False):
         shots = [shot for shot in session.shots if (shot.role == "dark") == dark_phase]
-        previous = {shot.index: workspace.latest_raw_sha256(session_id, shot.file) for shot in shots}
+        previous = {shot.index: workspace.images.newest_raw(session_id, shot.file) for shot in shots}
         for result in _run_tasks([make_task(shot) for shot in shots], jobs):
             shot = by_index[result.index]
             outcome, image_id = _record(workspace, shot_ids[shot.index], session_id, shot, result, previous[shot.index])
@@ -314,11 +336,11 @@ def _record(
         return ShotOutcome(file=shot.file, status="failed", error=result.error), None
     key = recipe_key(result.recipe)
     same = [
-        row
-        for row in workspace.images_of_file(session_id, shot.file)
-        if row["raw_sha256"] == result.raw_sha256 and row["recipe"] == key
+        image
+        for image in workspace.images.of_file(session_id, shot.file)
+        if image.raw_sha256 == result.raw_sha256 and recipe_key(image.recipe) == key
     ]
-    mine = next((row for row in same if row["shot_id"] == shot_id), None)
+    mine = next((image for image in same if image.shot_id == shot_id), None)
     status = "unchanged"
     if mine is None:
         if result.already_known:
@@ -329,19 +351,19 @@ def _record(
                 raw_sha256=result.raw_sha256,
                 raw_bytes=result.raw_bytes,
                 recipe=result.recipe,
-                object_sha256=source["object_sha256"],
+                object_sha256=source.object_sha256,
                 object_bytes=0,
-                mask_sha256=source["mask_sha256"],
+                mask_sha256=source.mask_sha256,
                 mask_bytes=0,
-                width=source["width"],
-                height=source["height"],
-                iso=source["iso"],
-                exposure_s=source["exposure_s"],
-                f_number=source["f_number"],
-                scale=source["scale"],
-                clipped_fraction=source["clipped_fraction"],
-                dark_image_id=source["dark_image_id"],
-                seconds=source["seconds"],
+                width=source.width,
+                height=source.height,
+                iso=source.iso,
+                exposure_s=source.exposure_s,
+                f_number=source.f_number,
+                scale=source.scale,
+                clipped_fraction=source.clipped_fraction,
+                dark_image_id=source.dark_image_id,
+                seconds=source.seconds,
             )
         else:
             status = "ingested"
@@ -364,16 +386,16 @@ def _record(
                 dark_image_id=result.dark.image_id if result.dark else None,
                 seconds=result.seconds,
             )
-        workspace.add_image(record)
-        mine = workspace.find_image(shot_id, result.raw_sha256, result.recipe)
+        workspace.images.add(record)
+        mine = workspace.images.find(shot_id, result.raw_sha256, result.recipe)
     outcome = ShotOutcome(
         file=shot.file,
         status=status,
-        image=mine["object_sha256"],
-        image_path=str(workspace.objects.path(mine["object_sha256"])),
-        scale=mine["scale"],
-        clipped_fraction=mine["clipped_fraction"],
+        image=mine.object_sha256,
+        image_path=str(workspace.objects.path(mine.object_sha256)),
+        scale=mine.scale,
+        clipped_fraction=mine.clipped_fraction,
         changed=previous_raw is not None and previous_raw != result.raw_sha256,
         dark=result.dark.file if result.dark else None,
     )
-    return outcome, mine["id"]
+    return outcome, mine.id

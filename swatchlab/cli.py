@@ -1,4 +1,11 @@
-"""The `swatchlab` command: parses arguments, calls the stage libraries, prints results."""
+"""The `swatchlab` command: parses arguments, calls the stage libraries, prints results.
+
+Each stage's dials are one settings object, the only source of their defaults
+(`IngestSettings`, `CalibrateSettings`, `FitSettings`, `RenderSettings`,
+`CompareSettings`; where the jobs run, `RunOn`): the parser reads its defaults
+from them, each command builds its stage's object from its arguments, and the
+demo builds the same objects itself.
+"""
 
 from __future__ import annotations
 
@@ -8,14 +15,33 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from tqdm import tqdm
 
 from catalog import Workspace, default_workspace_path
 from catalog.exr_io import COMPRESSIONS
+from fit.settings import FitSettings
+from ingest import IngestSettings
+from render_backend.quality import QUALITIES
+from render_backend.settings import TARGET_NOISE_MAX_SPP, RenderSettings
+from swatchlab.executors import DEFAULT_RETRIES
+from swatchlab.sessions.calibration import CalibrateSettings
+from swatchlab.sessions.comparison import CompareSettings
 
 EXIT_OK, EXIT_SOME_FAILED, EXIT_INVALID = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class RunOn:
+    """Where a stage's jobs run (`swatchlab.executors.executor_for`): `jobs` worker processes (None or 1: in
+    this process), or the Dask cluster at `scheduler`; `retries` more attempts for a job that fails."""
+
+    jobs: int | None = None
+    scheduler: str | None = None
+    retries: int = DEFAULT_RETRIES
 
 
 def _table(rows: list[list[str]], header: list[str]) -> str:
@@ -55,8 +81,8 @@ def _print_ingest(report) -> None:
     print(f"\n{report.session}: {done} of {len(report.shots)} shots in the workspace ({report.seconds:.1f} s)")
 
 
-def _ingest_stage(session_dir: Path, workspace: Workspace, args):
-    """(exit status, the session's name or None, the JSON report or None); prints the table unless --json."""
+def _ingest_stage(session_dir: Path, workspace: Workspace, settings: IngestSettings, as_json: bool):
+    """(exit status, the session's name or None, the JSON report or None); prints the table unless `as_json`."""
     from ingest import ManifestError, ingest_session, load_session
 
     try:
@@ -68,15 +94,8 @@ def _ingest_stage(session_dir: Path, workspace: Workspace, args):
     with tqdm(
         total=len(session.shots), unit="shot", desc=f"ingest {session.name}", file=sys.stderr, disable=None
     ) as bar:
-        report = ingest_session(
-            session,
-            workspace,
-            demosaic=args.demosaic,
-            jobs=args.jobs,
-            compression=args.compression,
-            on_progress=lambda outcome: bar.update(1),
-        )
-    if not args.json:
+        report = ingest_session(session, workspace, settings, on_progress=lambda outcome: bar.update(1))
+    if not as_json:
         _print_ingest(report)
     for outcome in report.shots:
         if outcome.status == "failed":
@@ -84,15 +103,17 @@ def _ingest_stage(session_dir: Path, workspace: Workspace, args):
     return (EXIT_SOME_FAILED if report.failed else EXIT_OK), session.name, report.to_dict()
 
 
-def _render_stage(workspace: Workspace, session: str, args):
-    """(exit status, the JSON report or None); prints the table unless --json."""
+def _render_stage(workspace: Workspace, session: str, model: str, settings: RenderSettings, run_on: RunOn,
+                  as_json: bool):  # fmt: skip
+    """(exit status, the JSON report or None): `model` ("all": every one) renders the session as `settings`
+    says, on the executor `run_on` asks for; prints the table unless `as_json`."""
     from render_backend.mitsuba_setup import RenderSetupError
     from render_backend.models.registry import MODELS
     from swatchlab.executors import executor_for
     from swatchlab.sessions.rendering import RenderJobError, outcomes_to_dict, render_session
 
-    models = list(MODELS) if args.model == "all" else [args.model]
-    total = len(models) * sum(row["role"] == "sample" for row in workspace.images_of_session(session))
+    models = list(MODELS) if model == "all" else [model]
+    total = len(models) * sum(row.role == "sample" for row in workspace.images.of_session(session))
     outcomes, skipped = [], []
 
     def skip(file: str, why: str) -> None:
@@ -100,19 +121,16 @@ def _render_stage(workspace: Workspace, session: str, args):
         bar.update(1)
 
     try:
-        executor = executor_for(args.jobs, args.scheduler)
+        executor = executor_for(run_on.jobs, run_on.scheduler)
     except (RuntimeError, ValueError) as error:
         print(f"render: {error}", file=sys.stderr)
         return EXIT_SOME_FAILED, None
     try:
-        with tqdm(total=total, unit="render", desc=f"render {args.model}", file=sys.stderr, disable=None) as bar:
-            for model in models:
-                outcomes += render_session(
-                    workspace, session, model=model, quality=args.quality, spp=args.spp, seed=args.seed,
-                    target_noise=args.target_noise, max_spp=args.max_spp, max_seconds=args.max_seconds,
-                    executor=executor, retries=args.retries, on_progress=lambda outcome: bar.update(1),
-                    on_skip=skip,
-                )  # fmt: skip
+        with tqdm(total=total, unit="render", desc=f"render {model}", file=sys.stderr, disable=None) as bar:
+            for one in models:
+                outcomes += render_session(workspace, session, model=one, settings=settings, executor=executor,
+                                           retries=run_on.retries, on_progress=lambda outcome: bar.update(1),
+                                           on_skip=skip)  # fmt: skip
     except (RenderJobError, RenderSetupError) as error:
         print(f"render: {error}", file=sys.stderr)
         return EXIT_SOME_FAILED, None
@@ -126,7 +144,7 @@ def _render_stage(workspace: Workspace, session: str, args):
     failed = [o for o in outcomes if o.status == "failed"]
     for o in failed:
         print(f"render: {o.file} ({o.model}) failed: {o.error}", file=sys.stderr)
-    if not args.json:
+    if not as_json:
         rows = [
             [o.file, o.material, o.model, o.status, str(o.spp or ""), f"{o.seconds:.1f}" if o.seconds else "",
              f"{o.noise:.3f}" if o.noise is not None else "", str(o.fibers_kept or ""), (o.render or "")[:12]]
@@ -140,19 +158,18 @@ def _render_stage(workspace: Workspace, session: str, args):
     return status, {**outcomes_to_dict(session, outcomes), "skipped": skipped, "executor": executor.name}
 
 
-def _calibrate_stage(workspace: Workspace, session: str, args):
-    """(exit status, the JSON report or None); prints the report unless --json. Nothing is stored on failure."""
+def _calibrate_stage(workspace: Workspace, session: str, settings: CalibrateSettings, as_json: bool):
+    """(exit status, the JSON report or None); prints the report unless `as_json`. Nothing is stored on failure."""
     from calib import CalibrationError, ChartNotFound
     from render_backend.mitsuba_setup import RenderSetupError
     from swatchlab.sessions.calibration import CalibrateJobError, calibrate_session
 
     try:
-        report = calibrate_session(workspace, session, shot=args.shot, spp=args.calibration_spp,
-                                   report_png=args.report)  # fmt: skip
+        report = calibrate_session(workspace, session, settings)
     except (CalibrateJobError, ChartNotFound, CalibrationError, RenderSetupError) as error:
         print(f"calibrate: {error}; nothing was stored", file=sys.stderr)
         return EXIT_SOME_FAILED, None
-    if not args.json:
+    if not as_json:
         rows = [
             [str(p["index"]), p["name"], "" if p["delta_e"] is None else f"{p['delta_e']:.2f}",
              "" if p["delta_e_before"] is None else f"{p['delta_e_before']:.2f}", p["reason"] or ""]
@@ -172,12 +189,14 @@ def _calibrate_stage(workspace: Workspace, session: str, args):
     return EXIT_OK, report
 
 
-def _fit_stage(workspace: Workspace, session: str, args):
-    """(exit status, the JSON report or None); a progress bar with the loss, then the fit's table."""
+def _fit_stage(workspace: Workspace, session: str, material: str, settings: FitSettings, uncalibrated: bool,
+               as_json: bool):  # fmt: skip
+    """(exit status, the JSON report or None); a progress bar with the loss, then the fit's table unless
+    `as_json`."""
     from render_backend.mitsuba_setup import RenderSetupError
     from swatchlab.sessions.fitting import FitJobError, fit_material
 
-    with tqdm(total=args.iterations, unit="step", desc=f"fit {args.material}", file=sys.stderr, disable=None) as bar:
+    with tqdm(total=settings.iterations, unit="step", desc=f"fit {material}", file=sys.stderr, disable=None) as bar:
 
         def on_step(step):
             bar.set_postfix(loss=f"{step.loss:.4g}")
@@ -187,15 +206,12 @@ def _fit_stage(workspace: Workspace, session: str, args):
             bar.write(f"evaluated {shot['file']} ({shot['split']}): loss {shot['loss']:.4g}", file=sys.stderr)
 
         try:
-            report = fit_material(workspace, session, args.material, iterations=args.iterations,
-                                  learning_rate=args.learning_rate, parameterisation=args.parameterisation,
-                                  quality=args.quality, spp=args.spp, max_width=args.max_width, seed=args.seed,
-                                  uncalibrated=args.uncalibrated, on_step=on_step,
+            report = fit_material(workspace, session, material, settings, uncalibrated=uncalibrated, on_step=on_step,
                                   on_evaluation=on_evaluation)  # fmt: skip
         except (FitJobError, RenderSetupError, ValueError) as error:
             print(f"fit: {error}; nothing was stored", file=sys.stderr)
             return EXIT_SOME_FAILED, None
-    if not args.json:
+    if not as_json:
         rows = []
         for name, value in report["parameters"].items():
             start = report["initial"][name]
@@ -208,29 +224,28 @@ def _fit_stage(workspace: Workspace, session: str, args):
         print(_table(shots, ["shot", "split", "loss", "rmse", "pixels"]))
         means = report["mean_loss"]
         shown = {k: "none" if v is None else f"{v:.4g}" for k, v in means.items()}
-        print(f"\nfit {report['fit_id']} of {args.material}: final loss {report['loss']:.4g} after "
+        print(f"\nfit {report['fit_id']} of {material}: final loss {report['loss']:.4g} after "
               f"{report['iterations']} steps ({report['seconds']:.1f} s); mean loss fit {shown['fit']}, "
               f"held-out {shown['holdout']}")  # fmt: skip
         print(f"plot: {report['plot']}")
     return EXIT_OK, report
 
 
-def _compare_stage(workspace: Workspace, session: str, args):
-    """(exit status, the JSON report or None); prints per-shot and aggregate tables unless --json."""
+def _compare_stage(workspace: Workspace, session: str, settings: CompareSettings, run_on: RunOn, as_json: bool):
+    """(exit status, the JSON report or None); prints per-shot and aggregate tables unless `as_json`."""
     from compare import MetricInputError
     from swatchlab.executors import executor_for
     from swatchlab.sessions.comparison import CompareJobError, compare_session
 
-    total = len(workspace.latest_renders(session))
+    total = len(workspace.renders.of_session(session))
     try:
-        executor = executor_for(args.jobs, args.scheduler)
+        executor = executor_for(run_on.jobs, run_on.scheduler)
     except (RuntimeError, ValueError) as error:
         print(f"compare: {error}", file=sys.stderr)
         return EXIT_SOME_FAILED, None
     try:
         with tqdm(total=total, unit="render", desc="compare", file=sys.stderr, disable=None) as bar:
-            report = compare_session(workspace, session, align=args.align, uncalibrated=args.uncalibrated,
-                                     executor=executor, retries=args.retries,
+            report = compare_session(workspace, session, settings, executor=executor, retries=run_on.retries,
                                      on_progress=lambda result: bar.update(1))  # fmt: skip
     except (CompareJobError, MetricInputError) as error:
         print(f"compare: {error}", file=sys.stderr)
@@ -240,7 +255,7 @@ def _compare_stage(workspace: Workspace, session: str, args):
     failed = [r for r in report["comparisons"] if r["status"] == "failed"]
     for r in failed:
         print(f"compare: {r['file']} ({r['model']}) failed: {r['error']}", file=sys.stderr)
-    if not args.json:
+    if not as_json:
 
         def number(value, digits=4):
             return "" if value is None else f"{value:.{digits}g}"
@@ -255,37 +270,75 @@ def _compare_stage(workspace: Workspace, session: str, args):
     return (EXIT_SOME_FAILED if failed else EXIT_OK), {**report, "executor": executor.name}
 
 
-def _one_stage(args, stage) -> int:
-    """Run one stage on the workspace; with --json, print its report alone on stdout."""
+def _ingest_settings(args) -> IngestSettings:
+    jobs = IngestSettings.jobs if args.jobs is None else args.jobs
+    return IngestSettings(demosaic=args.demosaic, compression=args.compression, jobs=jobs)
+
+
+def _render_settings(args) -> RenderSettings:
+    return RenderSettings(quality=args.quality, spp=args.spp, seed=args.seed, target_noise=args.target_noise,
+                          max_spp=args.max_spp, max_seconds=args.max_seconds)  # fmt: skip
+
+
+def _fit_settings(args) -> FitSettings:
+    return FitSettings(iterations=args.iterations, learning_rate=args.learning_rate,
+                       parameterisation=args.parameterisation, quality=args.quality, spp=args.spp,
+                       max_width=args.max_width, seed=args.seed)  # fmt: skip
+
+
+def _calibrate_settings(args) -> CalibrateSettings:
+    return CalibrateSettings(shot=args.shot, spp=args.calibration_spp, report=args.report)
+
+
+def _compare_settings(args) -> CompareSettings:
+    return CompareSettings(align=args.align, uncalibrated=args.uncalibrated)
+
+
+def _run_on(args) -> RunOn:
+    return RunOn(jobs=args.jobs, scheduler=args.scheduler, retries=args.retries)
+
+
+def _one_stage(args, command: str, settings_of: Callable, stage: Callable) -> int:
+    """Build the stage's settings from the arguments (a bad value: a message and exit 1, nothing opened), run
+    `stage(workspace, settings)` on the workspace; with --json, print its report alone on stdout."""
+    try:
+        settings = settings_of(args)
+    except ValueError as error:
+        print(f"{command}: {error}; nothing was done", file=sys.stderr)
+        return EXIT_SOME_FAILED
     with _open_workspace(args) as workspace:
-        status, report = stage(workspace)
+        status, report = stage(workspace, settings)
     if args.json and report is not None:
         print(json.dumps(report, indent=2))
     return status
 
 
 def cmd_calibrate(args) -> int:
-    return _one_stage(args, lambda workspace: _calibrate_stage(workspace, args.session, args))
+    return _one_stage(args, "calibrate", _calibrate_settings,
+                      lambda workspace, settings: _calibrate_stage(workspace, args.session, settings, args.json))  # fmt: skip
 
 
 def cmd_ingest(args) -> int:
-    def stage(workspace):
-        status, _, report = _ingest_stage(Path(args.session_dir), workspace, args)
+    def stage(workspace, settings):
+        status, _, report = _ingest_stage(Path(args.session_dir), workspace, settings, args.json)
         return status, report
 
-    return _one_stage(args, stage)
+    return _one_stage(args, "ingest", _ingest_settings, stage)
 
 
 def cmd_render(args) -> int:
-    return _one_stage(args, lambda workspace: _render_stage(workspace, args.session, args))
+    return _one_stage(args, "render", _render_settings, lambda workspace, settings: _render_stage(
+        workspace, args.session, args.model, settings, _run_on(args), args.json))  # fmt: skip
 
 
 def cmd_fit(args) -> int:
-    return _one_stage(args, lambda workspace: _fit_stage(workspace, args.session, args))
+    return _one_stage(args, "fit", _fit_settings, lambda workspace, settings: _fit_stage(
+        workspace, args.session, args.material, settings, args.uncalibrated, args.json))  # fmt: skip
 
 
 def cmd_compare(args) -> int:
-    return _one_stage(args, lambda workspace: _compare_stage(workspace, args.session, args))
+    return _one_stage(args, "compare", _compare_settings, lambda workspace, settings: _compare_stage(
+        workspace, args.session, settings, _run_on(args), args.json))  # fmt: skip
 
 
 def serve(workspace_root: Path, host: str, port: int) -> int:
@@ -309,6 +362,31 @@ def cmd_serve(args) -> int:
     return serve(args.workspace if args.workspace is not None else default_workspace_path(), args.host, args.port)
 
 
+@dataclass(frozen=True)
+class DemoSettings:
+    """The demo's settings of each stage: the command line's ingest and render options, a 32 spp
+    calibration with its report, a small fit of `fit_material` (None: no fit), a plain comparison."""
+
+    ingest: IngestSettings
+    calibrate: CalibrateSettings
+    fit_material: str | None
+    fit: FitSettings
+    render: RenderSettings
+    compare: CompareSettings
+
+    @classmethod
+    def from_args(cls, args, workspace_root: Path) -> DemoSettings:
+        report = args.report if args.report is not None else workspace_root / "demo-calibration.png"
+        return cls(
+            ingest=_ingest_settings(args),
+            calibrate=CalibrateSettings(spp=32, report=report),
+            fit_material=None if args.fit_material == "none" else args.fit_material,
+            fit=FitSettings(iterations=args.fit_iterations, spp=8, max_width=48, quality=args.quality, seed=args.seed),
+            render=_render_settings(args),
+            compare=CompareSettings(),
+        )
+
+
 def cmd_demo(args) -> int:
     """The whole pipeline on the built-in session; each stage says how long it took."""
     from swatchlab.demo.session import write_demo_session
@@ -316,35 +394,35 @@ def cmd_demo(args) -> int:
     stages: dict[str, dict | None] = {}
     where = sys.stderr if args.json else sys.stdout  # with --json, stdout carries the report alone
     with _open_workspace(args) as workspace:
-        if args.report is None:
-            args.report = workspace.root / "demo-calibration.png"
+        try:
+            demo = DemoSettings.from_args(args, workspace.root)
+        except ValueError as error:
+            print(f"demo: {error}; nothing was done", file=sys.stderr)
+            return EXIT_SOME_FAILED
+        run_on = _run_on(args)
         started = time.perf_counter()
         session_dir = write_demo_session(workspace.root / "demo", truth_spp=args.truth_spp)
         print(f"[demo] session written to {session_dir} ({time.perf_counter() - started:.1f} s)", file=where)
         started = time.perf_counter()
-        status, session, stages["ingest"] = _ingest_stage(session_dir, workspace, args)
+        status, session, stages["ingest"] = _ingest_stage(session_dir, workspace, demo.ingest, args.json)
         print(f"[demo] ingest: {time.perf_counter() - started:.1f} s", file=where)
         if status == EXIT_OK:
             started = time.perf_counter()
-            status, stages["calibrate"] = _calibrate_stage(workspace, session, args)
+            status, stages["calibrate"] = _calibrate_stage(workspace, session, demo.calibrate, args.json)
             print(f"[demo] calibrate: {time.perf_counter() - started:.1f} s", file=where)
-        if status == EXIT_OK and args.fit_material != "none":
+        if status == EXIT_OK and demo.fit_material is not None:
             started = time.perf_counter()
-            # the fit command's own parser, so its defaults are the fit's; the demo asks for a small fit
-            fit_args = build_parser().parse_args(["fit", session, "--material", args.fit_material, "--iterations",
-                                                  str(args.fit_iterations), "--quality", args.quality, "--spp", "8",
-                                                  "--max-width", "48", "--seed", str(args.seed)]
-                                                 + (["--json"] if args.json else []))  # fmt: skip
-            status, stages["fit"] = _fit_stage(workspace, session, fit_args)
-            print(f"[demo] fit {args.fit_material} ({args.fit_iterations} steps): {time.perf_counter() - started:.1f} s",
+            status, stages["fit"] = _fit_stage(workspace, session, demo.fit_material, demo.fit, False, args.json)
+            print(f"[demo] fit {demo.fit_material} ({demo.fit.iterations} steps): {time.perf_counter() - started:.1f} s",
                   file=where)  # fmt: skip
         if status == EXIT_OK:
             started = time.perf_counter()
-            status, stages["render"] = _render_stage(workspace, session, args)
-            print(f"[demo] render {args.model} at {args.quality}: {time.perf_counter() - started:.1f} s", file=where)
+            status, stages["render"] = _render_stage(workspace, session, args.model, demo.render, run_on, args.json)
+            print(f"[demo] render {args.model} at {demo.render.quality_name}: {time.perf_counter() - started:.1f} s",
+                  file=where)  # fmt: skip
         if status == EXIT_OK:
             started = time.perf_counter()
-            status, stages["compare"] = _compare_stage(workspace, session, args)
+            status, stages["compare"] = _compare_stage(workspace, session, demo.compare, run_on, args.json)
             print(f"[demo] compare: {time.perf_counter() - started:.1f} s", file=where)
         print(f"\nworkspace:  {workspace.root.resolve()}", file=where)
         print(f"catalogue:  {(workspace.root / 'catalog.sqlite').resolve()}", file=where)
@@ -395,144 +473,185 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument(
-        "--workspace",
-        type=Path,
-        default=None,
-        help="workspace folder (default: $SWATCHLAB_WORKSPACE, else ./swatchlab-workspace)",
-    )
-    parallel = argparse.ArgumentParser(add_help=False)
-    parallel.add_argument("--jobs", type=_positive_int, default=1, metavar="N",
-                          help="work on N at once: ingest decodes N shots in threads, render runs N worker "
-                          "processes (default 1)")  # fmt: skip
-    cluster = argparse.ArgumentParser(add_help=False)
-    cluster.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
-                         help="run the jobs on a Dask cluster (see README: dask scheduler / dask worker)")  # fmt: skip
-    cluster.add_argument("--retries", type=_nonnegative_int, default=2,
-                         help="attempts after a job's first failure or its worker's death (default 2)")  # fmt: skip
-    ingest_options = argparse.ArgumentParser(add_help=False)
-    ingest_options.add_argument(
-        "--demosaic",
-        choices=("half", "full"),
-        default="full",
-        help="half: 2x2 binning, quarter resolution, no interpolation; full: LibRaw AHD (default)",
-    )
-    ingest_options.add_argument(
-        "--compression", choices=tuple(COMPRESSIONS), default="none", help="EXR compression of stored images"
-    )
-    ingest_options.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+def _option_parser() -> argparse.ArgumentParser:
+    return argparse.ArgumentParser(add_help=False)
 
+
+def _workspace_options() -> argparse.ArgumentParser:
+    options = _option_parser()
+    options.add_argument("--workspace", type=Path, default=None,
+                         help="workspace folder (default: $SWATCHLAB_WORKSPACE, else ./swatchlab-workspace)")  # fmt: skip
+    return options
+
+
+def _parallel_options() -> argparse.ArgumentParser:
+    options = _option_parser()
+    options.add_argument("--jobs", type=_positive_int, default=RunOn.jobs, metavar="N",
+                         help="work on N at once: ingest decodes N shots in N worker processes, render and compare "
+                         "run their jobs in N worker processes (default: one at a time, in this process)")  # fmt: skip
+    return options
+
+
+def _cluster_options() -> argparse.ArgumentParser:
+    options = _option_parser()
+    options.add_argument("--scheduler", default=RunOn.scheduler, metavar="tcp://HOST:8786",
+                         help="run the jobs on a Dask cluster (see README: dask scheduler / dask worker)")  # fmt: skip
+    options.add_argument("--retries", type=_nonnegative_int, default=RunOn.retries,
+                         help=f"attempts after a job's first failure or its worker's death (default {RunOn.retries})")  # fmt: skip
+    return options
+
+
+def _ingest_options() -> argparse.ArgumentParser:
+    from ingest import DEMOSAIC_MODES
+
+    default = IngestSettings()
+    options = _option_parser()
+    options.add_argument("--demosaic", choices=DEMOSAIC_MODES, default=default.demosaic,
+                         help="half: 2x2 binning, quarter resolution, no interpolation; full: LibRaw AHD "
+                         f"(default {default.demosaic})")  # fmt: skip
+    options.add_argument("--compression", choices=tuple(COMPRESSIONS), default=default.compression,
+                         help=f"EXR compression of stored images (default {default.compression})")  # fmt: skip
+    options.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    return options
+
+
+def _render_options(model: str, quality: str) -> argparse.ArgumentParser:
+    """The render dials, defaults from `RenderSettings` (`model` and `quality` are the command's own: the
+    render command's are the settings' default, the demo's its preview). A fresh parent parser per command:
+    argparse parents share their actions, so one command's set_defaults would change another's defaults."""
     from render_backend.models.registry import MODELS
 
-    def render_options(model: str, quality: str) -> argparse.ArgumentParser:
-        """A fresh parent parser per command: argparse parents share their actions, so one command's
-        set_defaults would change another's defaults."""
-        options = argparse.ArgumentParser(add_help=False)
-        options.add_argument("--model", choices=(*MODELS, "all"), default=model,
-                             help=f"the appearance model (default {model}): "
-                             + "; ".join(m.description for m in MODELS.values()) + "; all: every one")  # fmt: skip
-        options.add_argument("--quality", choices=("preview", "standard", "final"), default=quality,
-                             help=f"spp, path depth, fiber density, voxel size (default {quality})")  # fmt: skip
-        options.add_argument("--spp", type=_positive_int, default=None, help="samples per pixel (overrides --quality)")
-        options.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (renders are deterministic)")
-        options.add_argument("--target-noise", type=_positive_float, default=None, metavar="NOISE",
-                             help="render in rounds until the sample region's relative RMS noise is at most NOISE "
-                             "(e.g. 0.02; --spp is then the first round's)")  # fmt: skip
-        options.add_argument("--max-spp", type=_positive_int, default=None,
-                             help="with --target-noise: stop at this many spp (default 4096)")  # fmt: skip
-        options.add_argument("--max-seconds", type=_positive_float, default=None,
-                             help="with --target-noise: stop a render after this long")  # fmt: skip
-        return options
+    default = RenderSettings()
+    options = _option_parser()
+    options.add_argument("--model", choices=(*MODELS, "all"), default=model,
+                         help=f"the appearance model (default {model}): "
+                         + "; ".join(m.description for m in MODELS.values()) + "; all: every one")  # fmt: skip
+    options.add_argument("--quality", choices=tuple(QUALITIES), default=quality,
+                         help=f"spp, path depth, fiber density, voxel size (default {quality})")  # fmt: skip
+    options.add_argument("--spp", type=_positive_int, default=default.spp,
+                         help="samples per pixel (overrides --quality)")  # fmt: skip
+    options.add_argument("--seed", type=int, default=default.seed,
+                         help=f"Monte Carlo seed (renders are deterministic; default {default.seed})")  # fmt: skip
+    options.add_argument("--target-noise", type=_positive_float, default=default.target_noise, metavar="NOISE",
+                         help="render in rounds until the sample region's relative RMS noise is at most NOISE "
+                         "(e.g. 0.02; --spp is then the first round's)")  # fmt: skip
+    options.add_argument("--max-spp", type=_positive_int, default=default.max_spp,
+                         help=f"with --target-noise: stop at this many spp (default {TARGET_NOISE_MAX_SPP})")  # fmt: skip
+    options.add_argument("--max-seconds", type=_positive_float, default=default.max_seconds,
+                         help="with --target-noise: stop a render after this long")  # fmt: skip
+    return options
 
-    parser = argparse.ArgumentParser(prog="swatchlab", description=__doc__)
-    commands = parser.add_subparsers(dest="command", required=True)
-    ingest = commands.add_parser(
-        "ingest",
-        parents=[common, parallel, ingest_options],
-        help="decode a capture session's raw files into the workspace",
-    )
+
+def _add_ingest(commands, common: list) -> None:
+    ingest = commands.add_parser("ingest", parents=[*common, _parallel_options(), _ingest_options()],
+                                 help="decode a capture session's raw files into the workspace")  # fmt: skip
     ingest.add_argument("session_dir", metavar="SESSION_DIR", help="folder with session.toml and the raw files")
     ingest.set_defaults(handler=cmd_ingest)
-    demo = commands.add_parser(
-        "demo",
-        parents=[common, parallel, cluster, ingest_options, render_options("all", "preview")],
-        help="write the built-in demo session and run the pipeline on it",
-    )
-    demo.set_defaults(handler=cmd_demo, shot=None, calibration_spp=32, align=False, uncalibrated=False)
+
+
+def _add_demo(commands, common: list) -> None:
+    from swatchlab.demo.session import TRUTH_SPP
+
+    demo = commands.add_parser("demo", parents=[*common, _parallel_options(), _cluster_options(), _ingest_options(),
+                                                _render_options("all", "preview")],
+                               help="write the built-in demo session and run the pipeline on it")  # fmt: skip
+    demo.set_defaults(handler=cmd_demo)
     demo.add_argument("--no-serve", action="store_true", help="stop after the pipeline instead of serving the gallery")
-    demo.add_argument("--truth-spp", type=_positive_int, default=32,
-                      help="samples per pixel of the truth model's sample photographs (default 32)")  # fmt: skip
+    demo.add_argument("--truth-spp", type=_positive_int, default=TRUTH_SPP,
+                      help=f"samples per pixel of the truth model's sample photographs (default {TRUTH_SPP})")  # fmt: skip
     demo.add_argument("--fit-material", choices=("cotton", "silk", "none"), default="cotton",
                       help="the material the demo fits before rendering (default cotton; none: no fit)")  # fmt: skip
     demo.add_argument("--fit-iterations", type=_positive_int, default=20, help="the demo fit's steps (default 20)")
-    demo.add_argument(
-        "--host", default="127.0.0.1", help="the gallery's address (default 127.0.0.1: this machine only)"
-    )
+    demo.add_argument("--host", default="127.0.0.1",
+                      help="the gallery's address (default 127.0.0.1: this machine only)")  # fmt: skip
     demo.add_argument("--port", type=int, default=8000, help="the gallery's port (default 8000)")
-    demo.add_argument(
-        "--report", type=Path, default=None, help="calibration report PNG (default: WORKSPACE/demo-calibration.png)"
-    )
-    calibrate = commands.add_parser(
-        "calibrate", parents=[common], help="solve the colour matrix of a session's chart shot, with a ΔE report"
-    )
+    demo.add_argument("--report", type=Path, default=None,
+                      help="calibration report PNG (default: WORKSPACE/demo-calibration.png)")  # fmt: skip
+
+
+def _add_calibrate(commands, common: list) -> None:
+    default = CalibrateSettings()
+    calibrate = commands.add_parser("calibrate", parents=common,
+                                    help="solve the colour matrix of a session's chart shot, with a ΔE report")  # fmt: skip
     calibrate.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
-    calibrate.add_argument("--shot", default=None, help="the chart shot's file (default: the session's first)")
-    calibrate.add_argument("--report", type=Path, default=None, help="write the report as a PNG here")
-    calibrate.add_argument("--spp", dest="calibration_spp", type=_positive_int, default=64,
-                           help="samples per pixel of the rendered reference chart")  # fmt: skip
+    calibrate.add_argument("--shot", default=default.shot, help="the chart shot's file (default: the session's first)")
+    calibrate.add_argument("--report", type=Path, default=default.report, help="write the report as a PNG here")
+    calibrate.add_argument("--spp", dest="calibration_spp", type=_positive_int, default=default.spp,
+                           help=f"samples per pixel of the rendered reference chart (default {default.spp})")  # fmt: skip
     calibrate.add_argument("--json", action="store_true", help="print one JSON object instead of the report")
     calibrate.set_defaults(handler=cmd_calibrate)
-    render = commands.add_parser(
-        "render",
-        parents=[common, parallel, cluster, render_options("fiber", "standard")],
-        help="render every sample shot's configuration",
-    )
+
+
+def _add_render(commands, common: list) -> None:
+    render = commands.add_parser("render", parents=[*common, _parallel_options(), _cluster_options(),
+                                                    _render_options("fiber", RenderSettings().quality_name)],
+                                 help="render every sample shot's configuration")  # fmt: skip
     render.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
     render.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     render.set_defaults(handler=cmd_render)
-    fit = commands.add_parser(
-        "fit", parents=[common], help="fit a material's fiber parameters to its fit shots; evaluate on held-out shots"
-    )
+
+
+def _add_fit(commands, common: list) -> None:
+    from fit.parameters import PARAMETERISATIONS
+
+    default = FitSettings()
+    fit = commands.add_parser("fit", parents=common,
+                              help="fit a material's fiber parameters to its fit shots; evaluate on held-out shots")  # fmt: skip
     fit.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
     fit.add_argument("--material", required=True, help="the material to fit (a [materials.NAME] of the manifest)")
-    fit.add_argument("--iterations", type=_positive_int, default=40, help="optimisation steps (default 40)")
-    fit.add_argument("--learning-rate", type=float, default=0.05,
-                     help="Adam's step in rescaled units, for every parameter (default 0.05)")  # fmt: skip
-    fit.add_argument("--parameterisation", choices=("rescaled", "raw"), default="rescaled",
-                     help="optimise r_p(value) (the seed's rescaling, default) or the raw values")  # fmt: skip
-    fit.add_argument("--quality", choices=("preview", "standard", "final"), default="preview",
-                     help="path depth and fiber density of the fit's and the evaluation's renders")  # fmt: skip
-    fit.add_argument("--spp", type=_positive_int, default=16, help="samples per pixel of each fit step (default 16)")
-    fit.add_argument("--max-width", type=_positive_int, default=64,
-                     help="fit on photographs box-averaged to at most this width (default 64)")  # fmt: skip
-    fit.add_argument("--seed", type=int, default=0, help="Monte Carlo seed")
+    fit.add_argument("--iterations", type=_positive_int, default=default.iterations,
+                     help=f"optimisation steps (default {default.iterations})")  # fmt: skip
+    fit.add_argument("--learning-rate", type=float, default=default.learning_rate,
+                     help=f"Adam's step in rescaled units, for every parameter (default {default.learning_rate})")  # fmt: skip
+    fit.add_argument("--parameterisation", choices=PARAMETERISATIONS, default=default.parameterisation,
+                     help="optimise r_p(value) (the rescaling of Khungurn et al. 2015, supplementary Section 3) or the raw values "
+                     f"(default {default.parameterisation})")  # fmt: skip
+    fit.add_argument("--quality", choices=tuple(QUALITIES), default=default.preset.name,
+                     help="path depth and fiber density of the fit's and the evaluation's renders "
+                     f"(default {default.preset.name})")  # fmt: skip
+    fit.add_argument("--spp", type=_positive_int, default=default.spp,
+                     help=f"samples per pixel of each fit step (default {default.spp})")  # fmt: skip
+    fit.add_argument("--max-width", type=_positive_int, default=default.max_width,
+                     help=f"fit on photographs box-averaged to at most this width (default {default.max_width})")  # fmt: skip
+    fit.add_argument("--seed", type=int, default=default.seed, help=f"Monte Carlo seed (default {default.seed})")
     fit.add_argument("--uncalibrated", action="store_true",
                      help="use the photographs without a colour matrix (already in render RGB)")  # fmt: skip
     fit.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     fit.set_defaults(handler=cmd_fit)
-    compare = commands.add_parser(
-        "compare",
-        parents=[common, parallel, cluster],
-        help="metrics and error images of every newest render against its photograph",
-    )
+
+
+def _add_compare(commands, common: list) -> None:
+    default = CompareSettings()
+    compare = commands.add_parser("compare", parents=[*common, _parallel_options(), _cluster_options()],
+                                  help="metrics and error images of every newest render against its photograph")  # fmt: skip
     compare.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
-    compare.add_argument("--align", action="store_true",
+    compare.add_argument("--align", action="store_true", default=default.align,
                          help="shift each render onto its photograph by phase correlation first (shift recorded)")  # fmt: skip
-    compare.add_argument("--uncalibrated", action="store_true",
+    compare.add_argument("--uncalibrated", action="store_true", default=default.uncalibrated,
                          help="use the photographs without a colour matrix (already in render RGB)")  # fmt: skip
     compare.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     compare.set_defaults(handler=cmd_compare)
-    serve_command = commands.add_parser("serve", parents=[common], help="serve the workspace's comparison gallery")
+
+
+def _add_serve_and_check(commands, common: list) -> None:
+    serve_command = commands.add_parser("serve", parents=common, help="serve the workspace's comparison gallery")
     serve_command.add_argument("--host", default="127.0.0.1",
                                help="address to bind (default 127.0.0.1: this machine only)")  # fmt: skip
     serve_command.add_argument("--port", type=int, default=8000, help="port (default 8000)")
     serve_command.set_defaults(handler=cmd_serve)
-    check = commands.add_parser("check", parents=[common], help="verify the workspace's catalogue against its store")
+    check = commands.add_parser("check", parents=common, help="verify the workspace's catalogue against its store")
     check.add_argument("--rehash", action="store_true", help="also re-hash every object (slow)")
     check.add_argument("--json", action="store_true")
     check.set_defaults(handler=cmd_check)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line: one sub-parser per command, each stage's defaults read from its settings object."""
+    parser = argparse.ArgumentParser(prog="swatchlab", description=__doc__.split("\n\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    common = [_workspace_options()]
+    for add in (_add_ingest, _add_demo, _add_calibrate, _add_render, _add_fit, _add_compare, _add_serve_and_check):
+        add(commands, common)
     return parser
 
 

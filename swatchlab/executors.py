@@ -16,6 +16,15 @@ worker dies, is tried again up to `retries` more times; after that it yields a
   `--resources render=1`), so a worker runs one render at a time whatever its
   thread count. Dask re-runs a job on another worker when its worker dies (up
   to the scheduler's `allowed-failures`); `retries` covers jobs that raise.
+
+The function `fn` an executor runs is a *job runner*: a plain function, or a
+callable object with state of its own that its jobs share (`jobs.RenderRunner`
+holds a scene cache). Each worker holds one copy of it for as long as it serves
+that runner: `InProcess` calls the caller's object itself; `LocalPool` hands
+it to each worker process once, through the pool's initializer, which keeps it
+as that process's `_RESIDENT` (set only in pool workers, never here); a
+`DaskCluster` sends it in a worker plugin, kept in each Dask worker's
+`worker.plugins`. Jobs travel alone.
 """
 
 from __future__ import annotations
@@ -64,14 +73,25 @@ class InProcess:
         pass
 
 
-def _pool_worker_setup(threads: int) -> None:
-    """In each pool worker: its share of the cores for Dr.Jit (never below 2: fewer hang mi.render)."""
+_RESIDENT: Callable | None = None  # in a LocalPool worker process only: the job runner it serves (see above)
+
+
+def _pool_worker_setup(threads: int, runner: Callable) -> None:
+    """In each pool worker: its share of the cores for Dr.Jit (never below 2: fewer hang mi.render), and
+    its own copy of the job runner, kept for the worker's life."""
     from render_backend.mitsuba_setup import load_mitsuba
 
+    global _RESIDENT
     load_mitsuba()
     import drjit as dr
 
     dr.set_thread_count(max(2, threads))
+    _RESIDENT = runner
+
+
+def _run_resident(job):
+    """What a pool worker runs per job: its resident runner."""
+    return _RESIDENT(job)
 
 
 class LocalPool:
@@ -82,20 +102,25 @@ class LocalPool:
             raise ValueError(f"--jobs {workers}: expected at least 1 worker")
         self.workers = workers
         self._pool: ProcessPoolExecutor | None = None
+        self._runner: Callable | None = None  # the job runner the pool's workers hold
 
-    def _started(self) -> ProcessPoolExecutor:
+    def _started(self, runner: Callable) -> ProcessPoolExecutor:
+        """The pool, its workers holding `runner` (a pool serving another runner is replaced)."""
+        if self._pool is not None and self._runner != runner:
+            self.close()
         if self._pool is None:
             threads = (os.cpu_count() or 2) // self.workers
             self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_pool_worker_setup, initargs=(threads,))  # fmt: skip
+                                             initializer=_pool_worker_setup, initargs=(threads, runner))  # fmt: skip
+            self._runner = runner
         return self._pool
 
     def run(self, fn: Callable, jobs: Sequence, *, retries: int = DEFAULT_RETRIES) -> Iterator[tuple[int, object]]:
         attempts = [0] * len(jobs)
         pending = list(range(len(jobs)))
         while pending:
-            pool = self._started()
-            futures = {pool.submit(fn, jobs[index]): index for index in pending}
+            pool = self._started(fn)
+            futures = {pool.submit(_run_resident, jobs[index]): index for index in pending}
             pending = []
             broken = False
             while futures:
@@ -145,12 +170,19 @@ class DaskCluster:
         workers = self.client.scheduler_info().get("workers", {})
         self.workers = len(workers)
         self._resources = {"render": 1} if any("render" in w.get("resources", {}) for w in workers.values()) else None
+        self._installed: dict[str, Callable] = {}  # the job runners this executor registered on the workers
 
     def run(self, fn: Callable, jobs: Sequence, *, retries: int = DEFAULT_RETRIES) -> Iterator[tuple[int, object]]:
         from distributed import as_completed
 
-        futures = {self.client.submit(fn, job, retries=retries, resources=self._resources, pure=False): index
-                   for index, job in enumerate(jobs)}  # fmt: skip
+        from swatchlab.dask_runner import install_runner, run_installed, runner_name
+
+        name = runner_name(fn)
+        if self._installed.get(name) != fn:  # each worker keeps its copy (and its cache) for an equal runner
+            install_runner(self.client, fn)
+            self._installed[name] = fn
+        futures = {self.client.submit(run_installed, name, job, retries=retries, resources=self._resources,
+                                      pure=False): index for index, job in enumerate(jobs)}  # fmt: skip
         for future in as_completed(futures):
             index = futures[future]
             try:

@@ -1,16 +1,17 @@
 """Render and comparison jobs as pure data, and the functions any worker runs on them: what to render
-(`RenderJob`, its content address `RenderJob.key`, `run_render_job`), and what to compare
-(`CompareJob`, `run_compare_job`).
+(`RenderJob`, its content address `RenderJob.key`, `run_render_job`, and `RenderRunner`, the job runner
+that holds a worker's scene cache), and what to compare (`CompareJob`, `run_compare_job`).
 
 A job holds everything its result depends on: the configuration, the model,
-the fiber parameters, the quality, resolution, fabric, seed, and the sample
-budget (spp, or a target noise with its caps). It reads no catalogue and
-writes nothing: the coordinator (`render_jobs.render_session`) alone does. The
-key is the SHA-256 of the job's canonical JSON with the contents (not the
-names) of the files it reads, this swatchlab's version and the Mitsuba variant
-asked for: the same inputs give the same key, so a re-run finds its results.
-Renders are deterministic for a seed, across processes and thread counts
-(tested), so a job run twice gives the same bytes.
+the fiber parameters, the resolution, the fabric, and how to render it (one
+`RenderSettings`: quality, seeds, and the sample budget: spp, or a target noise
+with its caps). It reads no catalogue and writes nothing: the coordinator
+(`swatchlab.sessions.rendering.render_session`) alone does. The key is the
+SHA-256 of the job's canonical JSON with the contents (not the names) of the
+files it reads, this swatchlab's version and the Mitsuba variant asked for: the
+same inputs give the same key, so a re-run finds its results. Renders are
+deterministic for a seed, across processes and thread counts (tested), so a job
+run twice gives the same bytes.
 """
 
 from __future__ import annotations
@@ -18,10 +19,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import threading
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from configuration import Configuration, parameters_as_lists
+from render_backend.scene_cache import SceneCache
+from render_backend.settings import RenderSettings
 
 
 @dataclass(frozen=True)
@@ -29,20 +33,16 @@ class RenderJob:
     configuration: Configuration
     model: str
     parameters: dict
-    quality: str
+    settings: RenderSettings
     resolution: tuple[int, int]
     fabric: object  # a preset name, a traced-fiber file (Path), or a render_backend.geometry.voxel_grid.ScannedFabric
-    seed: int = 0
-    spp: int | None = None  # None: the quality's (or, with a target noise, as many as it takes)
-    target_noise: float | None = None
-    max_spp: int | None = None  # target-noise caps
-    max_seconds: float | None = None
     label: str = field(default="", compare=False)  # for messages only (the shot's file); not part of the key
 
     def key(self) -> str:
-        """The content address of the job's result (hex SHA-256)."""
+        """The content address of the job's result (hex SHA-256): every field that changes a pixel."""
         from swatchlab import __version__
 
+        settings = self.settings
         description = {
             "kind": "render",
             "swatchlab": __version__,
@@ -50,15 +50,17 @@ class RenderJob:
             "configuration": self.configuration.to_dict(),
             "model": self.model,
             "parameters": parameters_as_lists(self.parameters),
-            "quality": self.quality,
+            "quality": _quality_identity(settings.quality),
             "resolution": list(self.resolution),
             "fabric": _fabric_identity(self.fabric),
-            "seed": self.seed,
-            "spp": self.spp,
-            "target_noise": self.target_noise,
-            "max_spp": self.max_spp,
-            "max_seconds": self.max_seconds,
+            "seed": settings.seed,
+            "spp": settings.spp,
+            "target_noise": settings.target_noise,
+            "max_spp": settings.max_spp,
+            "max_seconds": settings.max_seconds,
         }
+        if settings.geometry_seed:  # absent at 0, so the keys of renders catalogued before it was a job field hold
+            description["geometry_seed"] = settings.geometry_seed
         text = json.dumps(description, sort_keys=True, separators=(",", ":"), default=_json_default)
         return hashlib.sha256(text.encode()).hexdigest()
 
@@ -80,6 +82,17 @@ def _file_digest(path: Path) -> str:
     return digest.hexdigest()
 
 
+def _quality_identity(quality) -> str | dict:
+    """A preset by name (a `Quality` equal to a preset counts as that preset), any other `Quality` by its dials."""
+    from dataclasses import asdict
+
+    from render_backend.quality import QUALITIES
+
+    if isinstance(quality, str):
+        return quality
+    return quality.name if QUALITIES.get(quality.name) == quality else asdict(quality)
+
+
 def _fabric_identity(fabric) -> dict:
     from render_backend.geometry.voxel_grid import ScannedFabric
 
@@ -91,21 +104,50 @@ def _fabric_identity(fabric) -> dict:
     return {"traced": _file_digest(Path(fabric))}
 
 
-_SCENES: dict = {}  # per worker process: shots under one camera share a built scene (only the light moves)
-
-
-def run_render_job(job: RenderJob):
-    """Render one job (a `RenderResult` without its halves, which only a fit needs); pure up to the
-    process-local scene cache, which changes no pixel."""
+def run_render_job(job: RenderJob, scenes: SceneCache | None = None):
+    """Render one job (a `RenderResult` without its halves, which only a fit needs); pure up to `scenes`,
+    the caller's scene cache, which changes no pixel."""
     from render_backend.render import render
 
-    result = render(job.configuration, job.model, job.parameters, job.quality, resolution=tuple(job.resolution),
-                    fabric=job.fabric, seed=job.seed, spp=job.spp, target_noise=job.target_noise,
-                    max_spp=job.max_spp, max_seconds=job.max_seconds, scenes=_SCENES)  # fmt: skip
-    if len(_SCENES) > 8:  # a worker serving many cameras keeps only the newest scenes
-        for stale in list(_SCENES)[:-8]:
-            del _SCENES[stale]
+    result = render(job.configuration, job.model, job.parameters, job.settings, resolution=tuple(job.resolution),
+                    fabric=job.fabric, scenes=scenes)  # fmt: skip
     return replace(result, halves=None)
+
+
+class RenderRunner:
+    """The job runner an executor is given for render jobs: `run_render_job` with a `SceneCache` of
+    `cache_size` scenes that lives exactly as long as this object, in the process that holds it:
+
+    - `InProcess`: `render_session` makes one runner per call; its cache serves that call's jobs.
+    - `LocalPool`: the pool's initializer receives the runner once per worker process and keeps that
+      process's copy for the pool's life (`swatchlab.executors`): one cache per worker process.
+    - `DaskCluster`: the runner travels in a worker plugin; each Dask worker keeps its copy (and cache) in
+      `worker.plugins`, until the next command's runner replaces it.
+
+    A copy made by pickling starts with an empty cache of the same size (built scenes never leave the
+    process that built them). Runners of one size are equal: an executor keeps its workers, and their
+    caches, for an equal runner (one `render --model all` run, model after model). One job at a time
+    per runner (a lock): a cached scene's light moves for each job, so two threads must not share it."""
+
+    def __init__(self, cache_size: int = SceneCache.DEFAULT_SIZE) -> None:
+        self.scenes = SceneCache(cache_size)
+        self._lock = threading.Lock()
+
+    def __call__(self, job: RenderJob):
+        with self._lock:
+            return run_render_job(job, self.scenes)
+
+    def __getstate__(self) -> dict:
+        return {"cache_size": self.scenes.size}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["cache_size"])
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, RenderRunner) and other.scenes.size == self.scenes.size
+
+    def __hash__(self) -> int:
+        return hash((RenderRunner, self.scenes.size))
 
 
 @dataclass(frozen=True)
@@ -127,7 +169,7 @@ class CompareJob:
 
 @dataclass(frozen=True)
 class CompareJobResult:
-    metrics: dict  # the `compare.ComparisonMetrics` fields
+    metrics: dict  # the `compare.metrics.Metrics` fields, by name
     shift: tuple[float, float]
     photo: object  # the calibrated photograph, float32 H x W x 3
     maps: dict  # the error images (`compare.error_images`)
@@ -141,14 +183,14 @@ def run_compare_job(job: CompareJob) -> CompareJobResult:
 
     import numpy as np
 
+    from calib.photograph import calibrated_photograph
     from catalog.object_store import ObjectStore
     from compare import compare_images, error_images, phase_correlation_shift, shifted
-    from swatchlab.sessions.photos import calibrate
 
     started = time.perf_counter()
     store = ObjectStore(job.objects, create=False)
     clipped = store.get(job.clipped)["Y"] > 0 if job.clipped else None
-    photo, usable = calibrate(store.get(job.photo)["RGB"], clipped, job.matrix, job.configuration)
+    photo, usable = calibrated_photograph(store.get(job.photo)["RGB"], clipped, job.matrix, job.configuration)
     rendered = store.get(job.render)["RGB"].astype(np.float64)
     if rendered.shape != photo.shape:
         raise ValueError(f"shot {job.label}: render {rendered.shape[1]}x{rendered.shape[0]} and photograph "

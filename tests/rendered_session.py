@@ -13,6 +13,7 @@ from fit.synthetic_targets import apparatus_configuration
 from ingest.dng_writer import write_dng
 from ingest.synthetic_capture import mosaic_from_linear
 from render_backend.render import render
+from render_backend.settings import RenderSettings
 
 PHOTO_GAIN = 0.5  # the camera records half the render's values; the calibration's matrix (2 I) undoes it
 
@@ -26,8 +27,8 @@ def write_rendered_session(root: Path, shots, materials: dict, truth: dict, *, f
     folder = SessionFolder(root=root, manifest=base_manifest(materials=materials))
     for file, material, split, *angles in shots:
         configuration = apparatus_configuration(*angles)
-        photo = render(configuration, "fiber", truth, "preview", resolution=raw_size, fabric=fabric, seed=777,
-                       spp=spp).image  # fmt: skip
+        photo = render(configuration, "fiber", truth, RenderSettings("preview", seed=777, spp=spp), resolution=raw_size,
+                       fabric=fabric).image  # fmt: skip
         mosaic = mosaic_from_linear(photo, black_levels=BLACK, white_level=WHITE,
                                     gain=PHOTO_GAIN * (WHITE - min(BLACK)))  # fmt: skip
         write_dng(root / file, mosaic, black_levels=BLACK, white_level=WHITE)
@@ -49,7 +50,7 @@ def write_rendered_session(root: Path, shots, materials: dict, truth: dict, *, f
 def add_known_calibration(workspace: Path, session: str = "test-session") -> None:
     """A calibration as `swatchlab calibrate` stores it, with the matrix that undoes PHOTO_GAIN."""
     with Workspace(workspace) as ws:
-        chart = next(row for row in ws.images_of_session(session) if row["role"] == "chart")
+        chart = next(row for row in ws.images.of_session(session) if row.role == "chart")
         report = {"matrix": (np.eye(3) / PHOTO_GAIN).tolist(), "anchor_index": 18, "white_residual": 0.0,
                   "delta_e": {"mean": 0.0}, "verdict": "good"}  # fmt: skip
-        ws.add_calibration(shot_id=chart["shot_id"], image_id=chart["id"], report=report, spp=1, seconds=0.0)
+        ws.calibrations.add(shot_id=chart.shot_id, image_id=chart.image_id, report=report, spp=1, seconds=0.0)

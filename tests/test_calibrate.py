@@ -74,10 +74,10 @@ def test_nominal_chart_white_exact_and_small_delta_e(chart_session, tmp_path):
     from catalog import Workspace
 
     with Workspace(chart_session) as workspace:
-        latest = workspace.latest_calibration("test-session")
-        assert latest["id"] == workspace.db.execute("SELECT MAX(id) FROM calibrations").fetchone()[0]
-        assert json.loads(latest["matrix"]) == json.loads(latest["report"])["matrix"]
-        assert workspace.latest_calibration("no-such-session") is None
+        latest = workspace.calibrations.newest("test-session")
+        assert latest.id == workspace.database.execute("SELECT MAX(id) FROM calibrations").fetchone()[0]
+        assert latest.matrix.tolist() == latest.report["matrix"]
+        assert workspace.calibrations.newest("no-such-session") is None
 
 
 def test_dark_and_near_clipping_exposures_solve_like_the_nominal(chart_session):

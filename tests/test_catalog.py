@@ -1,5 +1,7 @@
-"""The workspace: SQLite settings, forward migrations, the content-addressed EXR store, integrity checks."""
+"""The workspace: SQLite settings, forward migrations, the content-addressed EXR store, integrity checks, typed
+reads and the one aggregate of comparison metrics."""
 
+import math
 import sqlite3
 import subprocess
 import sys
@@ -7,17 +9,19 @@ import sys
 import numpy as np
 import pytest
 
-from catalog import ObjectStore, Workspace, content_sha256, read_exr
+from catalog import ComparisonRecord, ImageRecord, ObjectStore, RenderRecord, Workspace, content_sha256, read_exr
 from catalog.exr_io import write_exr
+from catalog.records import COMPARISON_IMAGES
 from catalog.schema import SCHEMA_VERSION
-from catalog.workspace import ImageRecord
+from configuration import Configuration
+from configuration.vocabulary import METRIC_NAMES
 
 
 def test_sqlite_settings_and_schema_version(tmp_path):
     with Workspace(tmp_path / "ws") as workspace:
-        assert workspace.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-        assert workspace.db.execute("PRAGMA foreign_keys").fetchone()[0] == 1
-        assert workspace.db.execute("PRAGMA busy_timeout").fetchone()[0] > 0
+        assert workspace.database.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+        assert workspace.database.execute("PRAGMA foreign_keys").fetchone()[0] == 1
+        assert workspace.database.execute("PRAGMA busy_timeout").fetchone()[0] > 0
         assert workspace.schema_version == SCHEMA_VERSION
     # Opening again does not migrate twice.
     with Workspace(tmp_path / "ws") as workspace:
@@ -25,18 +29,17 @@ def test_sqlite_settings_and_schema_version(tmp_path):
 
 
 def test_migrations_run_forward_from_an_older_catalogue(tmp_path, monkeypatch):
-    from catalog import schema
-    from catalog import workspace as workspace_module
+    from catalog import database, schema
 
     extra = "CREATE TABLE later_stage (id INTEGER PRIMARY KEY, note TEXT)"
     with Workspace(tmp_path / "ws") as workspace:
-        workspace.record_manifest("s", "/x", "text", "sha")
-    monkeypatch.setattr(workspace_module, "MIGRATIONS", (*schema.MIGRATIONS, extra))
-    monkeypatch.setattr(workspace_module, "SCHEMA_VERSION", SCHEMA_VERSION + 1)
+        workspace.images.add_manifest("s", "/x", "text", "sha")
+    monkeypatch.setattr(database, "MIGRATIONS", (*schema.MIGRATIONS, extra))
+    monkeypatch.setattr(database, "SCHEMA_VERSION", SCHEMA_VERSION + 1)
     with Workspace(tmp_path / "ws") as workspace:
         assert workspace.schema_version == SCHEMA_VERSION + 1
-        assert workspace.db.execute("SELECT name FROM sessions").fetchone()[0] == "s"  # data kept
-        workspace.db.execute("INSERT INTO later_stage(note) VALUES ('ok')")
+        assert workspace.database.execute("SELECT name FROM sessions").fetchone()[0] == "s"  # data kept
+        workspace.database.execute("INSERT INTO later_stage(note) VALUES ('ok')")
 
 
 def test_a_newer_catalogue_is_refused(tmp_path):
@@ -50,7 +53,7 @@ def test_a_newer_catalogue_is_refused(tmp_path):
 
 def test_foreign_keys_are_enforced(tmp_path):
     with Workspace(tmp_path / "ws") as workspace, pytest.raises(sqlite3.IntegrityError):
-        workspace.db.execute(
+        workspace.database.execute(
             "INSERT INTO shots(manifest_id, shot_index, file, role, configuration) VALUES (999, 0, 'a', 'dark', 'null')"
         )
 
@@ -169,16 +172,16 @@ def _record(shot_id: int, sha: str) -> ImageRecord:
 
 def test_rows_need_their_objects_and_verify_finds_every_fault(tmp_path):
     with Workspace(tmp_path / "ws") as workspace:
-        _, manifest_id = workspace.record_manifest("s", "/x", "text", "sha")
-        shot_id = workspace.record_shot(
-            manifest_id, 0, file="a", role="sample", material="m", split="fit", configuration={}
+        _, manifest_id = workspace.images.add_manifest("s", "/x", "text", "sha")
+        shot_id = workspace.images.add_shot(
+            manifest_id, 0, file="a", role="sample", material="m", split="fit", configuration=None
         )
         with pytest.raises(RuntimeError, match="not in the store"):
-            workspace.add_image(_record(shot_id, "a" * 64))
-        assert workspace.db.execute("SELECT COUNT(*) FROM images").fetchone()[0] == 0
+            workspace.images.add(_record(shot_id, "a" * 64))
+        assert workspace.database.execute("SELECT COUNT(*) FROM images").fetchone()[0] == 0
 
         kept, _ = workspace.objects.put({"RGB": np.ones((2, 2, 3), np.float32)})
-        workspace.add_image(_record(shot_id, kept))
+        workspace.images.add(_record(shot_id, kept))
         assert workspace.verify(rehash=True).ok
 
         orphan, _ = workspace.objects.put({"RGB": np.zeros((2, 2, 3), np.float32)})
@@ -191,3 +194,122 @@ def test_rows_need_their_objects_and_verify_finds_every_fault(tmp_path):
         assert report.temporaries and not report.ok
         path.unlink()
         assert workspace.verify().missing == [kept]
+
+
+def _configuration(azimuth: float) -> Configuration:
+    from configuration.configuration import Camera, Light, SamplePlacement, Spectrum
+
+    light = Light(position=(math.cos(azimuth), math.sin(azimuth), 1.0), spectrum=Spectrum("d65"), intensity_w_sr=2.0)
+    camera = Camera(position=(0.0, -0.3, 0.4), target=(0.0, 0.0, 0.0), up=(0.0, 0.0, 1.0), fov_deg=20.0)
+    return Configuration(camera=camera, light=light, sample=SamplePlacement(size_m=(0.05, 0.04)))
+
+
+def _render_record(shot_id: int, image_id: int, model: str, sha: str) -> RenderRecord:
+    return RenderRecord(shot_id=shot_id, image_id=image_id, model=model, parameters={"c_r": [0.5, 0.4, 0.3]},
+                        quality="preview", spp=4, seed=0, width=2, height=2, seconds=0.0, noise=0.1, fibers_kept=1,
+                        control_points=4, variant="scalar_rgb", object_sha256=sha, object_bytes=1)  # fmt: skip
+
+
+def _comparison(render_id: int, image_id: int, shot_id: int, model: str, split: str, metrics: dict) -> ComparisonRecord:
+    return ComparisonRecord(render_id=render_id, image_id=image_id, shot_id=shot_id, calibration_id=None, model=model,
+                            split=split, aligned=False, shift_y=0.0, shift_x=0.0, relative_epsilon=0.01,
+                            ssim_exposure=1.0, pixels=4, seconds=0.0, **metrics)  # fmt: skip
+
+
+def _session_with_comparisons(workspace: Workspace, rng) -> dict[int, tuple]:
+    """Two materials, fit and held-out shots, two models; some metrics infinite, shot 4 compared twice.
+    Returns every comparison written: id -> (material, model, split, metrics)."""
+    sha, size = workspace.objects.put({"RGB": np.ones((2, 2, 3), np.float32)})
+    objects = {name: (sha, size) for name in COMPARISON_IMAGES}
+    _, manifest_id = workspace.images.add_manifest("s", "/x", "text", "sha")
+    written = {}
+    for index in range(10):
+        material, split = ("wool", "silk")[index % 2], ("fit", "fit", "holdout")[index % 3]
+        shot_id = workspace.images.add_shot(manifest_id, index, file=f"{index}.dng", role="sample", material=material,
+                                            split=split, configuration=_configuration(index).to_dict())  # fmt: skip
+        image_id = workspace.images.add(_record(shot_id, sha))
+        for model in ("fiber", "microflake"):
+            render_id = workspace.renders.add(_render_record(shot_id, image_id, model, sha))
+            for attempt in range(2 if index == 4 else 1):
+                metrics = {name: float(rng.random()) for name in METRIC_NAMES}
+                if (index + attempt) % 4 == 0:
+                    metrics["flip"] = math.inf  # not finite: left out of the mean
+                if (material, model, split) == ("silk", "microflake", "holdout"):
+                    metrics["ssim"] = -math.inf  # no finite value in the whole group: a None mean
+                record = _comparison(render_id, image_id, shot_id, model, split, metrics)
+                written[workspace.comparisons.add(record, objects)] = (material, model, split, metrics)
+    return written
+
+
+def _plain_means(written: dict[int, tuple], ids) -> dict[tuple, tuple[int, dict]]:
+    """(shots, mean of each metric's finite values or None) per (material, model, split), in plain Python."""
+    groups: dict[tuple, list[dict]] = {}
+    for comparison_id in ids:
+        material, model, split, metrics = written[comparison_id]
+        groups.setdefault((material, model, split), []).append(metrics)
+    means = {}
+    for key, members in groups.items():
+        values = {name: [m[name] for m in members if math.isfinite(m[name])] for name in METRIC_NAMES}
+        means[key] = (len(members), {name: sum(v) / len(v) if v else None for name, v in values.items()})
+    return means
+
+
+def _assert_same_means(aggregated, plain) -> None:
+    assert [(m.material, m.model, m.split) for m in aggregated] == sorted(plain)
+    for means in aggregated:
+        shots, expected = plain[means.material, means.model, means.split]
+        assert means.shots == shots and means.means == pytest.approx(expected), (means, expected)
+
+
+def test_the_aggregate_query_gives_the_plain_mean_of_the_finite_values(tmp_path):
+    with Workspace(tmp_path / "ws") as workspace:
+        written = _session_with_comparisons(workspace, np.random.default_rng(0))
+        newest = [c.id for c in workspace.comparisons.of_session("s")]
+        assert len(newest) == 20 and len(written) == 22  # shot 4's older comparisons are superseded
+        plain = _plain_means(written, newest)
+        _assert_same_means(workspace.comparisons.means_of_session("s"), plain)
+        assert plain["silk", "microflake", "holdout"][1]["ssim"] is None
+        assert any(m["flip"] == math.inf for *_, m in written.values())
+        # Over chosen comparisons (a compare run's), an older one among them.
+        chosen = [min(written), *newest[::3]]
+        _assert_same_means(workspace.comparisons.means_of(chosen), _plain_means(written, set(chosen)))
+        # NaN never reaches the catalogue: SQLite stores it as NULL, which the metric columns refuse.
+        c = workspace.comparisons.of_session("s")[0]
+        nan = {name: math.nan if name == "rmse" else 0.5 for name in METRIC_NAMES}
+        with pytest.raises(sqlite3.IntegrityError, match="NOT NULL"):
+            workspace.comparisons.add(_comparison(c.render_id, c.image_id, c.shot_id, c.model, c.split, nan),
+                                      {name: (c.photo_sha256, 1) for name in COMPARISON_IMAGES})
+    # The gallery shows the same aggregate, None where a model has no comparison of a material's split.
+    from web import gallery_data
+
+    with Workspace(tmp_path / "ws", read_only=True) as workspace:
+        materials = {m["name"]: m for m in gallery_data.materials(workspace, "s")["materials"]}
+    for (material, model, split), (_, expected) in plain.items():
+        assert materials[material]["errors"][model][split] == pytest.approx(expected)
+
+
+def test_reads_return_records_with_their_json_decoded(tmp_path):
+    with Workspace(tmp_path / "ws") as workspace:
+        _session_with_comparisons(workspace, np.random.default_rng(1))
+        shots = workspace.images.of_session("s")
+        assert [s.shot_index for s in shots] == list(range(10))
+        assert isinstance(shots[3].configuration, Configuration) and shots[3].configuration == _configuration(3)
+        assert (shots[3].file, shots[3].role, shots[3].material, shots[3].split) == ("3.dng", "sample", "silk", "fit")
+        image = workspace.images.get(shots[3].image_id)
+        assert image.recipe == {"v": 1} and image.object_sha256 == shots[3].object_sha256
+        (render, *_) = workspace.renders.of_session("s")
+        assert render.configuration == _configuration(0) and render.render.parameters == {"c_r": [0.5, 0.4, 0.3]}
+        assert workspace.renders.newest(render.render.image_id, "fiber") == render.render
+        comparison = workspace.comparisons.of_session("s")[0]
+        assert comparison.aligned is False and set(comparison.metrics) == set(METRIC_NAMES)
+        assert comparison.render_sha256 == render.render.object_sha256
+        report = {"matrix": [[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 2.0]], "anchor_index": 18,
+                  "white_residual": 0.0, "delta_e": {"mean": 0.7}, "verdict": "good"}  # fmt: skip
+        workspace.calibrations.add(shot_id=shots[0].shot_id, image_id=shots[0].image_id, report=report, spp=1,
+                                   seconds=0.0)  # fmt: skip
+        calibration = workspace.calibrations.newest("s")
+        np.testing.assert_array_equal(calibration.matrix, 2 * np.eye(3))
+        assert calibration.report == report and calibration.mean_delta_e == 0.7
+        assert workspace.calibrations.newest("nope") is None and workspace.images.newest_manifest("nope") is None
+        assert workspace.images.newest_manifest("s").text == "text" and workspace.images.sessions() == ["s"]
+        assert workspace.database.knows_object(shots[0].object_sha256) and workspace.verify(rehash=True).ok

@@ -15,7 +15,7 @@ from calib import (
     verify_chart,
 )
 from catalog import Workspace
-from ingest import ingest_session, load_session
+from ingest import IngestSettings, ingest_session, load_session
 from ingest.synthetic_capture import weave_scene
 
 TRUTH = srgb_to_linear(np.array(COLORCHECKER_SRGB8))
@@ -43,10 +43,10 @@ def ingest_chart(session_folder, workspace_dir, scene, gain_scale=1.0):
     session_folder.add_dng("chart.dng", mosaic=mosaic, shot={"file": "chart.dng", "role": "chart"})
     session_folder.write()
     with Workspace(workspace_dir) as workspace:
-        report = ingest_session(load_session(session_folder.root), workspace, demosaic="full")
+        report = ingest_session(load_session(session_folder.root), workspace, IngestSettings(demosaic="full"))
         image = workspace.objects.get(report.shots[0].image)["RGB"]
-        row = workspace.images_of_session("test-session")[0]
-        mask = workspace.objects.get(row["mask_sha256"])["Y"] > 0 if row["mask_sha256"] else None
+        row = workspace.images.of_session("test-session")[0]
+        mask = workspace.objects.get(row.mask_sha256)["Y"] > 0 if row.mask_sha256 else None
     return image, mask
 
 

@@ -56,7 +56,7 @@ def _catalogued_images(workspace) -> int:
     if not (workspace / "catalog.sqlite").exists():
         return 0
     with Workspace(workspace) as ws:
-        return ws.db.execute("SELECT COUNT(*) FROM images").fetchone()[0]
+        return ws.database.execute("SELECT COUNT(*) FROM images").fetchone()[0]
 
 
 def _complete(session, workspace, jobs: int = 1) -> dict:
@@ -87,7 +87,7 @@ def test_sigkill_at_random_moments_then_rerun(crash_session, tmp_path):
         rerun = _complete(crash_session, workspace, jobs)
         assert {shot["file"]: shot["image"] for shot in rerun["shots"]} == expected
         with Workspace(workspace) as ws:
-            counts = ws.db.execute(
+            counts = ws.database.execute(
                 "SELECT shots.file, COUNT(images.id) FROM shots LEFT JOIN images ON images.shot_id = shots.id"
                 " GROUP BY shots.id"
             ).fetchall()

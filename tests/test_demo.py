@@ -64,7 +64,7 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     colour = {(a["material"], a["model"], a["split"]): a["delta_e"] for a in stages["compare"]["aggregates"]}
     assert colour["cotton", "fiber", "holdout"] < 0.5 * colour["silk", "fiber", "holdout"]
     with Workspace(workspace) as ws:
-        rows = ws.db.execute(
+        rows = ws.database.execute(
             "SELECT r.width, r.height, i.width, i.height, r.object_sha256 FROM renders r"
             " JOIN images i ON r.image_id = i.id"
         ).fetchall()

@@ -14,10 +14,11 @@ from render_backend.plugins.normalized_gaussian import normalized_gaussian
 @pytest.fixture(scope="module")
 def mi():
     from render_backend.mitsuba_setup import load_mitsuba
-    from render_backend.plugins.fiber_bcsdf import register
+    from render_backend.plugins import fiber_bcsdf
+    from render_backend.plugins.registration import register_plugin
 
     mitsuba = load_mitsuba()
-    register(mitsuba)
+    register_plugin(mitsuba, fiber_bcsdf.PLUGIN)
     return mitsuba
 
 

@@ -1,5 +1,5 @@
 """The fit: parameter vectors, finite gradients at the domain's corners, recovery of known parameters, and
-the rescaled parameterisation against raw values (the seed's reason for r_p)."""
+the rescaled parameterisation against raw values (Khungurn et al. 2015's reason for r_p, supplementary Section 3)."""
 
 import time
 
@@ -40,7 +40,7 @@ def test_vectors_round_trip_in_both_parameterisations():
 def test_projection_keeps_the_fit_inside_its_bounds():
     beta_tt = next(k for k, (name, _) in enumerate(SLOTS) if name == "beta_tt_deg")
     rescaled = project(np.full(9, -0.5), "rescaled")
-    assert from_vector(rescaled, "rescaled")["beta_tt_deg"] == pytest.approx(10.0)  # the seed's clamp
+    assert from_vector(rescaled, "rescaled")["beta_tt_deg"] == pytest.approx(10.0)  # the paper's clamp
     assert rescaled[0] == 0.0 and project(np.full(9, 1.5), "rescaled").max() == 1.0
     raw = from_vector(project(np.full(9, 1e6), "raw"), "raw")
     assert raw == corner("high")
@@ -111,7 +111,7 @@ def iterations_to_converge(result, truth, tolerance: float) -> int:
 
 
 def test_rescaled_parameters_converge_in_fewer_iterations_than_raw_ones():
-    """Each parameterisation at its best single learning rate of a small sweep (the seed's Section 3 claim)."""
+    """Each parameterisation at its best single learning rate of a small sweep (the claim of Khungurn et al. 2015, supplementary Section 3)."""
     # TT widths tens of degrees from the start, albedos a few tenths: no single raw step size suits both.
     # beta_R stays at the start's 9 deg: four 20 x 15 images barely see it (a yarn's twist spreads its
     # fibers' directions wider than the R lobe), so its error would measure noise, not the parameterisation.

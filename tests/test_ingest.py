@@ -9,7 +9,7 @@ import pytest
 from conftest import REFERENCE, capture, gradient_scene, run_cli, sample_shot
 
 from catalog import Workspace
-from ingest import ingest_session, load_session
+from ingest import IngestSettings, ingest_session, load_session
 from ingest.dng_writer import DngExposure, write_dng
 
 # One scene at five exposures; each lands the sensor inside its range.
@@ -34,7 +34,7 @@ def test_five_exposures_normalise_to_the_same_linear_values(session_folder, work
         session_folder.add_dng(f"shot{i}.dng", scene, exposure)
     session = load_session(session_folder.write())
     with Workspace(workspace_dir) as workspace:
-        report = ingest_session(session, workspace, demosaic=demosaic)
+        report = ingest_session(session, workspace, IngestSettings(demosaic=demosaic))
         images = [workspace.objects.get(outcome.image)["RGB"] for outcome in report.shots]
     assert [o.status for o in report.shots] == ["ingested"] * 5
     reference = images[0]
@@ -87,7 +87,7 @@ def test_reingest_is_a_noop_and_a_changed_file_is_a_new_version(session_folder, 
     assert a["status"] == "unchanged" and not a["changed"]
     assert b["status"] == "ingested" and b["changed"] and b["image"] != first["shots"][1]["image"]
     with Workspace(workspace_dir) as workspace:
-        assert workspace.db.execute("SELECT COUNT(*) FROM images").fetchone()[0] == 3
+        assert workspace.database.execute("SELECT COUNT(*) FROM images").fetchone()[0] == 3
         # The old version is kept, never overwritten.
         assert workspace.objects.exists(first["shots"][1]["image"])
         # The table says so to a person too.
@@ -107,8 +107,8 @@ def test_a_new_demosaic_recipe_is_a_new_image_and_an_edited_manifest_reuses_imag
     assert edited["shots"][0]["status"] == "unchanged"
     assert edited["shots"][0]["image"] == half["shots"][0]["image"]
     with Workspace(workspace_dir) as workspace:
-        latest = workspace.images_of_session("test-session")
-        assert len(latest) == 1 and json.loads(latest[0]["configuration"])["light"]["position"] == [0.1, 0.1, 0.5]
+        latest = workspace.images.of_session("test-session")
+        assert len(latest) == 1 and latest[0].configuration.light.position == (0.1, 0.1, 0.5)
 
 
 def test_bad_files_fail_alone_with_one_line_errors(session_folder, workspace_dir):
@@ -136,7 +136,7 @@ def test_bad_files_fail_alone_with_one_line_errors(session_folder, workspace_dir
         assert "\n" not in by_file[name]["error"]
         assert by_file[name]["image"] is None
     with Workspace(workspace_dir) as workspace:
-        assert workspace.db.execute("SELECT COUNT(*) FROM images").fetchone()[0] == 1
+        assert workspace.database.execute("SELECT COUNT(*) FROM images").fetchone()[0] == 1
         assert workspace.verify(rehash=True).ok
     # Without --json, each failure is one line naming the file on stderr.
     plain = run_cli("ingest", str(session_folder.root), "--workspace", str(workspace_dir))
@@ -216,7 +216,7 @@ def test_reference_exposure_is_recorded_in_the_recipe(session_folder, workspace_
     session_folder.add_dng("a.dng", exposure=DngExposure(200, 0.02, 8.0))
     ingest_json(session_folder.write(), workspace_dir)
     with Workspace(workspace_dir) as workspace:
-        row = workspace.db.execute("SELECT recipe, scale FROM images").fetchone()
+        row = workspace.database.execute("SELECT recipe, scale FROM images").fetchone()
     recipe = json.loads(row["recipe"])
     assert recipe["reference_exposure"] == {
         "iso": REFERENCE.iso,
@@ -242,7 +242,7 @@ def test_a_store_that_cannot_write_fails_the_shot_not_the_run(session_folder, wo
 
     monkeypatch.setattr(object_store, "write_exr", write_then_fail_once)
     with Workspace(workspace_dir) as workspace:
-        report = ingest_session(load_session(session_folder.write()), workspace)
+        report = ingest_session(load_session(session_folder.write()), workspace, IngestSettings(demosaic="half"))
         assert [o.status for o in report.shots] == ["failed", "ingested"]
         assert "No space left on device" in report.shots[0].error
         assert workspace.verify(rehash=True).ok

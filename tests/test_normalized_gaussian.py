@@ -1,4 +1,4 @@
-"""The seed's Section 2: G(mu, sigma) by Lemma 2.1 against 50-digit quadrature, Q >= cos^2, energy <= 1."""
+"""Khungurn et al. 2015, supplementary Section 2: G(mu, sigma) by Lemma 2.1 against 50-digit quadrature, Q >= cos^2, energy <= 1."""
 
 import math
 

@@ -10,6 +10,8 @@ from render_backend.geometry.fabric_presets import PRESETS
 from render_backend.quality import quality_preset
 from render_backend.render import render
 from render_backend.scene import light_rgb
+from render_backend.scene_cache import SceneCache
+from render_backend.settings import RenderSettings
 from render_backend.visibility import sample_fibers, visible_region
 
 SAMPLE = SamplePlacement(size_m=(0.05, 0.05))
@@ -48,8 +50,9 @@ def test_a_narrow_view_builds_far_fewer_fibers_and_renders_the_same(tmp_path):
     print(f"kept: narrow view {few.count} fibers / {len(few.points)} points, whole {many.count} / {len(many.points)}")
     assert few.count < many.count and 8 * len(few.points) < len(many.points)
     params = PRESETS["cotton"].parameters
-    culled = render(NARROW, "fiber", params, quality, resolution=RESOLUTION, fabric="cotton", seed=5, spp=64)
-    whole = render(NARROW, "fiber", params, quality, resolution=RESOLUTION, fabric="cotton", seed=5, spp=64, cull=False)
+    settings = RenderSettings(quality, seed=5, spp=64)
+    culled = render(NARROW, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton")
+    whole = render(NARROW, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton", cull=False)
     assert culled.fibers_kept == few.count and culled.control_points == len(few.points)
     assert whole.control_points > 8 * culled.control_points
     mean_culled, mean_whole = culled.image.mean(), whole.image.mean()
@@ -61,16 +64,16 @@ def test_a_narrow_view_builds_far_fewer_fibers_and_renders_the_same(tmp_path):
 
 def test_render_result_is_deterministic_and_carries_its_noise():
     params = PRESETS["silk"].parameters
-    first = render(NARROW, "fiber", params, "preview", resolution=RESOLUTION, fabric="silk", seed=1, spp=8)
-    again = render(NARROW, "fiber", params, "preview", resolution=RESOLUTION, fabric="silk", seed=1, spp=8)
-    other = render(NARROW, "fiber", params, "preview", resolution=RESOLUTION, fabric="silk", seed=2, spp=8)
+    first = render(NARROW, "fiber", params, RenderSettings("preview", seed=1, spp=8), resolution=RESOLUTION, fabric="silk")
+    again = render(NARROW, "fiber", params, RenderSettings("preview", seed=1, spp=8), resolution=RESOLUTION, fabric="silk")
+    other = render(NARROW, "fiber", params, RenderSettings("preview", seed=2, spp=8), resolution=RESOLUTION, fabric="silk")
     assert first.image.shape == (24, 32, 3) and first.image.dtype == np.float32
     assert np.all(np.isfinite(first.image)) and first.image.mean() > 0
     np.testing.assert_array_equal(first.image, again.image)
     assert not np.array_equal(first.image, other.image)
     assert first.spp == 8 and first.seconds > 0 and first.variant.startswith(("llvm_ad", "cuda_ad"))
     # The noise estimate from two half renders: more samples, less noise (about 1/sqrt(spp)).
-    more = render(NARROW, "fiber", params, "preview", resolution=RESOLUTION, fabric="silk", seed=1, spp=128)
+    more = render(NARROW, "fiber", params, RenderSettings("preview", seed=1, spp=128), resolution=RESOLUTION, fabric="silk")
     assert 0 < more.noise < first.noise
     assert more.noise == pytest.approx(first.noise / 4, rel=0.5)
 
@@ -80,7 +83,8 @@ def test_traced_fibers_render_and_a_chart_is_refused(tmp_path):
 
     fibers = generate_fabric(PRESETS["twill"].weave, Region(-0.006, 0.006, -0.006, 0.006), density=0.25)
     path = fibers.write(tmp_path / "traced.txt")
-    result = render(NARROW, "fiber", PRESETS["twill"].parameters, "preview", resolution=RESOLUTION, fabric=path, spp=4)
+    result = render(NARROW, "fiber", PRESETS["twill"].parameters, RenderSettings("preview", spp=4), resolution=RESOLUTION,
+                    fabric=path)  # fmt: skip
     assert 0 < result.fibers_kept <= fibers.count and result.image.mean() > 0
     chart = Configuration(
         camera=NARROW.camera,
@@ -88,9 +92,9 @@ def test_traced_fibers_render_and_a_chart_is_refused(tmp_path):
         chart=ChartPlacement((0, 0, 0), 0.0, (0.28, 0.22), "BabelColor Average"),
     )
     with pytest.raises(ValueError, match="no sample placement"):
-        render(chart, "fiber", {}, "preview", resolution=RESOLUTION, fabric="silk")
+        render(chart, "fiber", {}, RenderSettings("preview"), resolution=RESOLUTION, fabric="silk")
     with pytest.raises(ValueError, match="model 'volume'"):
-        render(NARROW, "volume", {}, "preview", resolution=RESOLUTION, fabric="silk")
+        render(NARROW, "volume", {}, RenderSettings("preview"), resolution=RESOLUTION, fabric="silk")
 
 
 def test_light_spectra_become_render_rgb():
@@ -109,13 +113,46 @@ def test_shots_that_differ_in_their_light_share_one_scene_and_render_the_same():
 
     params = PRESETS["cotton"].parameters
     moved = replace(NARROW, light=replace(NARROW.light, position=(-0.04, 0.03, 0.08), intensity_w_sr=0.05))
-    scenes: dict = {}
-    shared = [render(c, "fiber", params, "preview", resolution=RESOLUTION, fabric="cotton", seed=3, spp=8, scenes=scenes)
+    settings = RenderSettings("preview", seed=3, spp=8)
+    scenes = SceneCache()
+    shared = [render(c, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton", scenes=scenes)
               for c in (NARROW, moved)]  # fmt: skip
     assert len(scenes) == 1
-    alone = render(moved, "fiber", params, "preview", resolution=RESOLUTION, fabric="cotton", seed=3, spp=8)
-    np.testing.assert_allclose(shared[1].image, alone.image, rtol=1e-5, atol=1e-7)
+    alone = render(moved, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton")
+    np.testing.assert_array_equal(shared[1].image, alone.image)  # a hit changes no pixel
     assert not np.allclose(shared[0].image, shared[1].image)
+
+
+def test_a_warm_scene_cache_changes_no_pixel_and_keeps_only_its_size():
+    """Renders through a cache (hits with the light moved there and back, and a second camera that evicts the
+    first from a cache of one) give the bytes of renders with no cache at all."""
+    from dataclasses import replace
+
+    params = PRESETS["cotton"].parameters
+    moved = replace(NARROW, light=replace(NARROW.light, position=(-0.04, 0.03, 0.08), intensity_w_sr=0.05))
+    settings = RenderSettings("preview", seed=4, spp=8)
+
+    def images(scenes):
+        results = [render(c, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton", scenes=scenes)
+                   for c in (NARROW, moved, NARROW)]  # fmt: skip
+        return [r.image for r in results] + [h for r in results for h in r.halves]
+
+    cold = images(None)
+    warm = SceneCache()
+    for got, expected in zip(images(warm), cold, strict=True):
+        np.testing.assert_array_equal(got, expected)
+    assert len(warm) == 1
+    for got, expected in zip(images(warm), cold, strict=True):  # every render a hit now
+        np.testing.assert_array_equal(got, expected)
+    one = SceneCache(size=1)
+    wide = render(WIDE, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton", scenes=one)
+    (wide_key,) = one.keys()
+    narrow = render(NARROW, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton", scenes=one)
+    assert len(one) == 1 and wide_key not in one  # the wide view's scene went out
+    np.testing.assert_array_equal(narrow.image, cold[0])
+    np.testing.assert_array_equal(
+        wide.image, render(WIDE, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton").image
+    )
 
 
 def test_sample_region_mask_is_where_the_sample_renders():
@@ -124,7 +161,7 @@ def test_sample_region_mask_is_where_the_sample_renders():
     params = PRESETS["cotton"].parameters
     for config in (WIDE, configuration(0.12, 45.0, rotation_deg=30.0)):
         mask = sample_region_mask(config, RESOLUTION)
-        covered = render(config, "fiber", params, "preview", resolution=RESOLUTION, fabric="cotton", spp=16)
+        covered = render(config, "fiber", params, RenderSettings("preview", spp=16), resolution=RESOLUTION, fabric="cotton")
         lit = covered.image.sum(axis=2) > 0
         print(f"mask {mask.sum()} px, lit {lit.sum()} px, agree {(mask == lit).mean():.3f}")
         assert 0.1 < mask.mean() < 0.9  # the whole sample, and background around it

@@ -12,7 +12,8 @@ import pytest
 from conftest import SessionFolder, base_manifest, run_cli, sample_shot
 
 from catalog import Workspace
-from swatchlab.executors import InProcess, JobFailed, LocalPool
+from render_backend.settings import RenderSettings
+from swatchlab.executors import DaskCluster, InProcess, JobFailed, LocalPool
 
 LIGHTS = ([0.2, 0.0, 0.4], [0.0, 0.25, 0.3], [-0.2, 0.1, 0.35], [0.1, -0.2, 0.45], [0.3, 0.3, 0.2], [-0.1, -0.3, 0.3])
 
@@ -73,7 +74,7 @@ def test_a_rerun_finds_every_result_and_renders_nothing(in_process):
     assert [r["status"] for r in again["renders"]] == ["unchanged"] * len(LIGHTS)
     assert shas(again) == shas(first)
     with Workspace(workspace, read_only=True) as ws:
-        assert ws.db.execute("SELECT COUNT(*) FROM renders").fetchone()[0] == len(LIGHTS)
+        assert ws.database.execute("SELECT COUNT(*) FROM renders").fetchone()[0] == len(LIGHTS)
     other_seed = cli_render(workspace, "--seed", "1")
     assert [r["status"] for r in other_seed["renders"]] == ["rendered"] * len(LIGHTS)
     back = cli_render(workspace)  # seed 0 again: found, and catalogued as the newest again
@@ -115,7 +116,7 @@ def test_a_dask_worker_killed_mid_batch_and_the_batch_still_completes(ingested, 
             killed.append(busy[0])
 
     with Workspace(fresh_copy(ingested, tmp_path, "ws")) as workspace:
-        outcomes = render_session(workspace, "test-session", model="fiber", quality="preview", spp=8,
+        outcomes = render_session(workspace, "test-session", model="fiber", settings=RenderSettings("preview", spp=8),
                                   executor=DaskCluster(client), on_progress=kill_a_busy_worker)  # fmt: skip
     assert killed, "no worker was busy after the first result: the test did not kill one"
     assert [o.status for o in outcomes] == ["rendered"] * len(LIGHTS)
@@ -138,7 +139,7 @@ def test_a_pool_worker_killed_mid_batch_and_the_batch_still_completes(ingested, 
 
     try:
         with Workspace(fresh_copy(ingested, tmp_path, "ws")) as workspace:
-            outcomes = render_session(workspace, "test-session", model="fiber", quality="preview", spp=8,
+            outcomes = render_session(workspace, "test-session", model="fiber", settings=RenderSettings("preview", spp=8),
                                       executor=pool, on_progress=kill_a_worker)  # fmt: skip
     finally:
         pool.close()
@@ -155,6 +156,43 @@ def flaky(job):
     if attempts <= failures:
         raise RuntimeError(f"attempt {attempts} failed")
     return value
+
+
+class Counting:
+    """A job runner with state of its own: how many jobs this copy has run, in which process."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def __call__(self, job):
+        self.count += 1
+        return os.getpid(), self.count
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Counting)
+
+    __hash__ = None
+
+
+def test_each_worker_holds_one_copy_of_the_job_runner_for_its_jobs(cluster):
+    """Where a runner's state (a RenderRunner's scene cache) lives: the caller's object in process, one
+    copy per pool worker process, one copy per Dask worker; an equal runner keeps the copies."""
+    _, client = cluster
+    runner = Counting()
+    assert [result for _, result in InProcess().run(runner, range(3))] == [(os.getpid(), n) for n in (1, 2, 3)]
+    for executor in (LocalPool(1), DaskCluster(client)):
+        try:
+            first = dict(executor.run(Counting(), range(4)))
+            again = dict(executor.run(Counting(), range(2)))
+        finally:
+            executor.close()
+        counts: dict[int, list[int]] = {}
+        for index in sorted(first):
+            pid, count = first[index]
+            counts.setdefault(pid, []).append(count)
+        assert all(sorted(c) == list(range(1, len(c) + 1)) for c in counts.values()), counts  # one copy each
+        assert set(counts) != {os.getpid()}
+        assert max(count for _, count in again.values()) > 1  # the same copies, not fresh ones
 
 
 @pytest.mark.parametrize("executor", [InProcess(), LocalPool(2)], ids=["in-process", "pool"])
@@ -177,7 +215,7 @@ def test_target_noise_from_the_command_line_is_reached_and_recorded(ingested, tm
         assert render["noise"] <= 0.3 or render["spp"] == 512
         assert render["spp"] > 8  # more than the first round
     with Workspace(workspace, read_only=True) as ws:
-        rows = ws.db.execute("SELECT target_noise, noise, spp FROM renders").fetchall()
+        rows = ws.database.execute("SELECT target_noise, noise, spp FROM renders").fetchall()
     assert [tuple(row) for row in rows] == [(0.3, r["noise"], r["spp"]) for r in report["renders"]]
 
 
@@ -189,7 +227,7 @@ def cli_compare(workspace: Path, *extra: str) -> dict:
 
 def stored_comparisons(workspace: Path) -> list[tuple]:
     with Workspace(workspace, read_only=True) as ws:
-        return [tuple(row) for row in ws.db.execute(
+        return [tuple(row) for row in ws.database.execute(
             "SELECT render_id, rmse, relative_mse, ssim, flip, delta_e, pixels, photo_sha256, relative_sha256,"
             " false_colour_sha256, flip_sha256 FROM comparisons ORDER BY render_id")]  # fmt: skip
 

@@ -1,11 +1,11 @@
-"""The seed's Section 3 rescaling curves: its table of c_i, round trips, the beta_TT clamp, the bounds."""
+"""Khungurn et al. 2015, supplementary Section 3's rescaling curves: its table of c_i, round trips, the beta_TT clamp, the bounds."""
 
 import numpy as np
 import pytest
 
 from fit import rescaling
 
-# The seed's table, column by column (c_1 .. c_9), as printed to six digits.
+# The paper's table, column by column (c_1 .. c_9), as printed to six digits.
 SEED_TABLE = {
     "c_r": [0.001000, 0.026722, 0.053566, 0.094913, 0.158599, 0.256696, 0.407794, 0.640530, 0.999000],
     "beta_r_deg": [1.000000, 1.800000, 2.680000, 3.648000, 4.712800, 5.884080, 7.172488, 8.589737, 10.000000],

@@ -12,6 +12,7 @@ from fit.synthetic_targets import apparatus_configuration
 from ingest.manifest import ManifestError, load_session
 from render_backend.geometry.fabric_geometry import Region
 from render_backend.geometry.voxel_grid import ScannedFabric, write_vol
+from render_backend.settings import RenderSettings
 
 RADIUS = 6e-6
 VOXEL = 2e-4
@@ -51,8 +52,8 @@ def test_a_scanned_sample_turned_by_90_degrees_is_the_scan_turned(tmp_path):
     parameters = {"c_r": 0.3, "beta_r_deg": 6.0, "c_tt": 0.6, "beta_tt_deg": 20.0, "gamma_tt_deg": 20.0}
     means = {}
     for name, configuration, scan in (("x turned", turned, along_x), ("y", base, along_y), ("x", base, along_x)):
-        image = render(configuration, "volume-bcsdf", parameters, "preview", resolution=(32, 24), fabric=scan,
-                       spp=64).image  # fmt: skip
+        image = render(configuration, "volume-bcsdf", parameters, RenderSettings("preview", spp=64), resolution=(32, 24),
+                       fabric=scan).image  # fmt: skip
         assert np.isfinite(image).all()
         means[name] = float(image.mean())
     print(means)
@@ -66,8 +67,8 @@ def test_culling_a_scan_changes_nothing_the_camera_sees(tmp_path):
     scan = aligned_scan(tmp_path, (0.6, 0.8, 0.0), half_width_m=2e-2)  # wider than the 12 mm the camera sees
     configuration = apparatus_configuration(90.0, 30.0, 45.0)
     parameters = {"c_r": 0.3, "beta_r_deg": 6.0, "c_tt": 0.6, "beta_tt_deg": 20.0, "gamma_tt_deg": 20.0}
-    images = [render(configuration, "microflake", parameters, "preview", resolution=(24, 18), fabric=scan, spp=64,
-                     cull=cull).image for cull in (True, False)]  # fmt: skip
+    images = [render(configuration, "microflake", parameters, RenderSettings("preview", spp=64), resolution=(24, 18),
+                     fabric=scan, cull=cull).image for cull in (True, False)]  # fmt: skip
     assert images[0].mean() > 0
     assert images[0].mean() == pytest.approx(images[1].mean(), rel=0.05)
 
@@ -77,7 +78,8 @@ def test_the_fiber_model_refuses_a_scan_and_says_which_models_can(tmp_path):
 
     scan = aligned_scan(tmp_path, (1.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="needs fiber curves; a scanned grid renders with volume-bcsdf, microflake"):
-        render(apparatus_configuration(60.0, 0.0, 30.0), "fiber", {}, "preview", resolution=(8, 6), fabric=scan)
+        render(apparatus_configuration(60.0, 0.0, 30.0), "fiber", {}, RenderSettings("preview"), resolution=(8, 6),
+               fabric=scan)  # fmt: skip
 
 
 def test_unreadable_scan_files_name_the_file(tmp_path):

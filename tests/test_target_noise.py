@@ -7,6 +7,7 @@ import pytest
 from configuration.sample_region import sample_region_mask
 from fit.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
 from render_backend.render import render
+from render_backend.settings import RenderSettings
 
 RESOLUTION = (16, 12)
 TARGET = 0.2
@@ -18,8 +19,8 @@ def test_the_noise_reached_is_the_target_measured_against_a_reference(model):
     region = sample_region_mask(configuration, RESOLUTION)
 
     def run(**kwargs):
-        return render(configuration, model, dict(KNOWN_PARAMETERS), "preview", resolution=RESOLUTION,
-                      fabric="cotton", **kwargs)  # fmt: skip
+        return render(configuration, model, dict(KNOWN_PARAMETERS), RenderSettings("preview", **kwargs),
+                      resolution=RESOLUTION, fabric="cotton")  # fmt: skip
 
     result = run(spp=16, target_noise=TARGET, seed=3)
     assert result.noise <= TARGET
@@ -36,14 +37,14 @@ def test_the_noise_reached_is_the_target_measured_against_a_reference(model):
 
 def test_the_spp_cap_stops_a_target_it_cannot_reach():
     configuration = apparatus_configuration(60.0, 0.0, 30.0)
-    result = render(configuration, "fiber", dict(KNOWN_PARAMETERS), "preview", resolution=RESOLUTION,
-                    fabric="cotton", spp=8, target_noise=1e-4, max_spp=64)  # fmt: skip
+    settings = RenderSettings("preview", spp=8, target_noise=1e-4, max_spp=64)
+    result = render(configuration, "fiber", dict(KNOWN_PARAMETERS), settings, resolution=RESOLUTION, fabric="cotton")
     assert result.spp == 64
     assert result.noise > 1e-4
 
 
 def test_a_time_cap_stops_the_rounds():
     configuration = apparatus_configuration(60.0, 0.0, 30.0)
-    result = render(configuration, "fiber", dict(KNOWN_PARAMETERS), "preview", resolution=RESOLUTION,
-                    fabric="cotton", spp=8, target_noise=1e-4, max_seconds=1e-6)  # fmt: skip
+    settings = RenderSettings("preview", spp=8, target_noise=1e-4, max_seconds=1e-6)
+    result = render(configuration, "fiber", dict(KNOWN_PARAMETERS), settings, resolution=RESOLUTION, fabric="cotton")
     assert result.spp == 8  # one round, then the clock said stop

@@ -65,11 +65,11 @@ def test_empty_and_single_voxel_grids():
 
 
 def fiber_sggx_phase(mi, direction, sigma):
-    from render_backend.plugins.sggx_phase import PLUGIN_NAME, register
+    from render_backend.plugins import sggx_phase
+    from render_backend.plugins.registration import register_plugin
 
-    register(mi)
     grid = mi.VolumeGrid(np.array(direction, dtype=np.float32).reshape(1, 1, 1, 3))
-    return {"type": PLUGIN_NAME, "sigma": sigma,
+    return {"type": register_plugin(mi, sggx_phase.PLUGIN), "sigma": sigma,
             "orientation": {"type": "gridvolume", "grid": grid, "filter_type": "nearest"}}  # fmt: skip
 
 
@@ -192,8 +192,10 @@ def test_extinction_follows_the_fibers_cross_section():
 
 def microflake_render(configuration, parameters, spp=32, resolution=(24, 18)):
     from render_backend.render import render
+    from render_backend.settings import RenderSettings
 
-    return render(configuration, "microflake", parameters, "preview", resolution=resolution, fabric="cotton", spp=spp)
+    return render(configuration, "microflake", parameters, RenderSettings("preview", spp=spp), resolution=resolution,
+                  fabric="cotton")  # fmt: skip
 
 
 def test_a_white_furnace_medium_returns_at_most_the_light_it_gets():
@@ -227,12 +229,13 @@ def test_microflake_renders_of_extreme_grids_are_finite():
 
 
 def bcsdf_phase(mi, direction, parameters):
-    from render_backend.plugins.bcsdf_phase import PLUGIN_NAME, register
+    from render_backend.plugins.bcsdf_phase import PLUGIN
+    from render_backend.plugins.registration import register_plugin
 
-    register(mi)
     grid = mi.VolumeGrid(np.array(direction, dtype=np.float32).reshape(1, 1, 1, 3))
     fiber = {k: list(v) if isinstance(v, tuple) else v for k, v in parameters.items()}
-    return {"type": PLUGIN_NAME, **fiber, "orientation": {"type": "gridvolume", "grid": grid, "filter_type": "nearest"}}
+    orientation = {"type": "gridvolume", "grid": grid, "filter_type": "nearest"}
+    return {"type": register_plugin(mi, PLUGIN), **fiber, "orientation": orientation}
 
 
 @pytest.mark.parametrize(
@@ -299,14 +302,15 @@ def test_volume_bcsdf_agrees_with_the_fiber_model_on_a_slab_of_dense_aligned_fib
     from fit.synthetic_targets import apparatus_configuration
     from render_backend.quality import quality_preset
     from render_backend.render import render
+    from render_backend.settings import RenderSettings
 
     slab = aligned_slab(tmp_path / "slab.txt")
     quality = replace(quality_preset("standard"), voxel_size_m=200e-6, max_voxel_optical_depth=None, max_depth=24)
     parameters = PRESETS["cotton"].parameters
     for name, angles in (("front-lit", (60, -90, 45)), ("back-lit", (60, 90, -40)), ("grazing", (60, 0, 10))):
         configuration = apparatus_configuration(*angles)
-        means = {model: render(configuration, model, parameters, quality, resolution=(32, 24), fabric=slab,
-                               spp=128).image.mean() for model in ("fiber", "volume-bcsdf")}  # fmt: skip
+        means = {model: render(configuration, model, parameters, RenderSettings(quality, spp=128), resolution=(32, 24),
+                               fabric=slab).image.mean() for model in ("fiber", "volume-bcsdf")}  # fmt: skip
         ratio = means["volume-bcsdf"] / means["fiber"]
         print(f"{name}: fiber {means['fiber']:.5f}, volume-bcsdf {means['volume-bcsdf']:.5f}, ratio {ratio:.3f}")
         assert abs(ratio - 1) < 0.10, (name, ratio)

@@ -3,6 +3,7 @@
 import hashlib
 import json
 import os
+from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -25,7 +26,7 @@ def client(demo_workspace):
 
 def sample_rows(workspace):
     with Workspace(workspace, read_only=True) as ws:
-        return [dict(r) for r in ws.images_of_session("demo") if r["role"] == "sample"]
+        return [asdict(r) for r in ws.images.of_session("demo") if r.role == "sample"]
 
 
 def test_navigation_sessions_materials_configurations_shot_calibration(client, demo_workspace):
@@ -152,7 +153,7 @@ def test_names_from_manifests_are_escaped(tmp_path):
     assert "/" not in quoted and "%" not in quoted and url_segment("demo") == "demo"
     pages = ["/", f"/s/{quoted}", f"/s/{quoted}/m/{quoted}"]
     with Workspace(workspace, read_only=True) as ws:
-        shot_id = ws.images_of_session(EVIL)[0]["shot_id"]
+        shot_id = ws.images.of_session(EVIL)[0].shot_id
     pages.append(f"/s/{quoted}/shot/{shot_id}")
     for page in pages:
         response = client.get(page)
@@ -184,3 +185,77 @@ def test_serving_a_missing_workspace_says_what_to_do(tmp_path):
     result = run_cli("serve", "--workspace", str(tmp_path / "none"), "--port", "0")
     assert result.returncode == 1 and "no catalog.sqlite" in result.stderr and "swatchlab ingest" in result.stderr
     assert not (tmp_path / "none").exists()  # nothing was created
+
+
+def an_object(client, demo_workspace) -> str:
+    shot_id = sample_rows(demo_workspace)[0]["shot_id"]
+    return client.get(f"/api/s/demo/shot/{shot_id}").json()["panes"][0]["object"]
+
+
+def test_immutable_images_answer_a_matching_if_none_match_with_304(client, demo_workspace):
+    sha = an_object(client, demo_workspace)
+    for url in (f"/objects/{sha}.f16", f"/thumbs/{sha}.png?w=64"):
+        first = client.get(url)
+        etag = first.headers["ETag"]
+        assert first.status_code == 200 and first.content and etag.startswith('"') and sha in etag
+        for tags in (etag, f"W/{etag}", f'"other", {etag}', f'W/"other",W/{etag}', "*"):
+            again = client.get(url, headers={"If-None-Match": tags})
+            assert again.status_code == 304 and again.content == b"", (url, tags)
+            assert again.headers["ETag"] == etag and "immutable" in again.headers["Cache-Control"]
+        other = client.get(url, headers={"If-None-Match": '"other", W/"0"'})
+        assert other.status_code == 200 and other.content == first.content and other.headers["ETag"] == etag
+    # A thumbnail's tag names its width and display flag: another rendering is not "the same".
+    tags = {client.get(f"/thumbs/{sha}.png?{query}").headers["ETag"] for query in ("w=64", "w=96", "w=64&display=1")}
+    assert len(tags) == 3
+    small = client.get(f"/thumbs/{sha}.png?w=64").headers["ETag"]
+    assert client.get(f"/thumbs/{sha}.png?w=96", headers={"If-None-Match": small}).status_code == 200
+    assert client.get(f"/objects/{sha}.f16", headers={"If-None-Match": small}).status_code == 200
+
+
+def test_an_unknown_or_malformed_hash_is_404_whatever_if_none_match_says(client, demo_workspace):
+    sha = an_object(client, demo_workspace)
+    for name in ("0" * 64, sha.upper(), sha[:-1], f"..%2f{sha}"):
+        for tags in ("*", f'"{name}"', f'"{name}-w160-scene"'):
+            for url in (f"/objects/{name}.f16", f"/thumbs/{name}.png"):
+                response = client.get(url, headers={"If-None-Match": tags})
+                assert response.status_code == 404, (url, tags, response.status_code)
+
+
+def test_handlers_doing_io_run_in_the_thread_pool(client, demo_workspace):
+    import inspect
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from starlette.routing import Route
+
+    endpoints = [route.endpoint for route in client.app.routes if isinstance(route, Route)]
+    assert len(endpoints) == 12 and not any(inspect.iscoroutinefunction(e) for e in endpoints)
+    sha = an_object(client, demo_workspace)
+    app = create_app(demo_workspace)
+    assert app.state.thumbnail is not client.app.state.thumbnail  # each app its own cache
+    entered, release = threading.Event(), threading.Event()
+
+    def slow_thumbnail(sha, width, display):
+        entered.set()
+        release.wait(10)
+        return b"png"
+
+    app.state.thumbnail = slow_thumbnail
+    with TestClient(app) as shared, ThreadPoolExecutor(1) as pool:  # one event loop serves both requests
+        slow = pool.submit(shared.get, f"/thumbs/{sha}.png?w=32")
+        assert entered.wait(10)
+        assert shared.get("/static/gallery.css").status_code == 200
+        assert not slow.done()  # the static file came while the thumbnail was still being made
+        release.set()
+        assert slow.result(timeout=10).content == b"png"
+
+
+def test_the_viewer_takes_the_error_images_from_the_vocabulary(client, demo_workspace):
+    from configuration.vocabulary import DISPLAY_REFERRED_IMAGES, ERROR_IMAGES
+
+    page = client.get(f"/s/demo/shot/{sample_rows(demo_workspace)[0]['shot_id']}").text
+    assert f"data-error-images='{json.dumps(list(ERROR_IMAGES))}'" in page
+    assert f"data-display-referred='{json.dumps(list(DISPLAY_REFERRED_IMAGES))}'" in page
+    assert all(f'<option value="{name}">' in page for name in ERROR_IMAGES)
+    viewer = client.get("/static/viewer.js").text
+    assert all(f'"{name}"' not in viewer for name in ERROR_IMAGES)  # no copy of the list in the script

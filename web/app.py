@@ -1,4 +1,4 @@
-"""The gallery: a Starlette app made from a workspace folder, no module-level state, read-only.
+"""The gallery: a Starlette app made from a workspace folder, read-only, no module-level state.
 
 Pages: sessions -> a session's materials (mean errors per model, fit against
 held-out) -> a material's configurations (thumbnails, sortable, filterable,
@@ -6,6 +6,18 @@ paginated) -> one configuration (the viewer), and a session's calibration.
 `/api/...` serves the same data as JSON. Images are served only by content
 hash, only when the catalogue knows the object and the file is a plain file
 inside the object store (no symlink); anything else is 404. Every route is GET.
+
+Structure: the handlers are module-level plain `def` functions, so Starlette
+runs each in its thread pool and a slow SQLite query or thumbnail never blocks
+the event loop. What belongs to one app lives on `app.state`: the workspace
+root (opened read-only on every request), the Jinja2 environment and the
+thumbnail cache (an `lru_cache` made per app). `create_app` validates the
+workspace, builds that state and lists the routes.
+
+Images are immutable and content-addressed: `/objects/{sha}.f16` and
+`/thumbs/{sha}.png` send an ETag (the thumbnail's names its width and display
+flag) and answer a matching If-None-Match (RFC 9110 weak comparison, `*`
+included) with 304 and no body, once the object is known to exist.
 """
 
 from __future__ import annotations
@@ -14,6 +26,7 @@ import base64
 import functools
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 from jinja2 import Environment, FileSystemLoader, select_autoescape
@@ -25,133 +38,32 @@ from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
 from catalog import Workspace
-from configuration.vocabulary import DISPLAY_REFERRED_IMAGES
+from configuration.vocabulary import DISPLAY_REFERRED_IMAGES, ERROR_IMAGES
 from web import gallery_data
 from web.images import THUMBNAIL_MAX_WIDTH, half_float_buffer, rgb_of, thumbnail_png
 
 HERE = Path(__file__).parent
+THUMBNAIL_CACHE_SIZE = 2048
 _SHA256 = re.compile(r"[0-9a-f]{64}")
 _IMMUTABLE = {"Cache-Control": "public, max-age=31536000, immutable"}
 _SECURITY = {"X-Content-Type-Options": "nosniff", "Content-Security-Policy": "default-src 'self'; img-src 'self' data:"}
+# The difference menu's wording; an error image not named here is shown as its name with spaces.
+_ERROR_IMAGE_LABELS = {"relative": "relative error", "flip": "FLIP"}
 
 
 def create_app(workspace_root: str | os.PathLike) -> Starlette:
     """The gallery of the workspace at `workspace_root` (opened read-only on every request)."""
     root = Path(workspace_root)
     Workspace(root, read_only=True).close()  # fail now, with the reason, rather than on every request
-    templates = Environment(loader=FileSystemLoader(HERE / "templates"), autoescape=select_autoescape(["html"]))
-    templates.filters["q"] = url_segment
-    templates.filters["num"] = _number
-    templates.globals["display_referred"] = DISPLAY_REFERRED_IMAGES
+    app = Starlette(routes=_routes())
+    app.state.workspace_root = root
+    app.state.templates = _templates()
+    app.state.thumbnail = functools.lru_cache(maxsize=THUMBNAIL_CACHE_SIZE)(functools.partial(_render_thumbnail, root))
+    return app
 
-    def open_workspace() -> Workspace:
-        return Workspace(root, read_only=True)
 
-    def object_file(workspace: Workspace, sha: str) -> Path:
-        """The store file of a catalogued object, or 404: only a 64-hex name, known to the catalogue,
-        a regular file (not a symlink) whose real path lies inside the object store."""
-        if not _SHA256.fullmatch(sha) or not workspace.has_object(sha):
-            raise HTTPException(404, "no such image")
-        path = workspace.objects.path(sha)
-        store = workspace.objects.root.resolve()
-        if path.is_symlink() or path.parent.is_symlink() or not path.is_file():
-            raise HTTPException(404, "no such image")
-        if store not in path.resolve().parents:
-            raise HTTPException(404, "no such image")
-        return path
-
-    @functools.lru_cache(maxsize=2048)
-    def cached_thumbnail(sha: str, width: int, display: bool) -> bytes:
-        with open_workspace() as workspace:
-            object_file(workspace, sha)
-            return thumbnail_png(rgb_of(workspace.objects.get(sha)), width, display_referred=display)
-
-    def page(name: str, request: Request, **context) -> HTMLResponse:
-        html = templates.get_template(name).render(request=request, **context)
-        return HTMLResponse(html, headers=_SECURITY)
-
-    def data_or_404(function, *args, **kwargs):
-        with open_workspace() as workspace:
-            try:
-                return function(workspace, *args, **kwargs)
-            except gallery_data.NotFound as error:
-                raise HTTPException(404, str(error)) from None
-            except ValueError as error:
-                raise HTTPException(400, str(error)) from None
-
-    def configuration_query(request: Request) -> dict:
-        query = request.query_params
-        try:
-            number = int(query.get("page", "1"))
-        except ValueError:
-            raise HTTPException(400, "page: expected a whole number") from None
-        return {"sort": query.get("sort", "shot"), "model": query.get("model") or None,
-                "descending": query.get("order", "asc") == "desc", "split": query.get("split") or None,
-                "page": number}  # fmt: skip
-
-    # -- pages ------------------------------------------------------------------------
-
-    async def index(request: Request):
-        return page("index.html", request, sessions=data_or_404(gallery_data.sessions))
-
-    async def session_page(request: Request):
-        data = data_or_404(gallery_data.materials, _name(request, "session"))
-        return page("session.html", request, **data)
-
-    async def material_page(request: Request):
-        data = data_or_404(gallery_data.configurations, _name(request, "session"), _name(request, "material"),
-                           **configuration_query(request))  # fmt: skip
-        return page("material.html", request, **data)
-
-    async def shot_page(request: Request):
-        data = data_or_404(gallery_data.shot, _name(request, "session"), request.path_params["shot_id"])
-        return page("shot.html", request, shot=data)
-
-    async def calibration_page(request: Request):
-        data = data_or_404(gallery_data.calibration, _name(request, "session"))
-        return page("calibration.html", request, calibration=data)
-
-    # -- JSON ---------------------------------------------------------------------------
-
-    async def api_sessions(request: Request):
-        return JSONResponse({"sessions": data_or_404(gallery_data.sessions)})
-
-    async def api_materials(request: Request):
-        return JSONResponse(data_or_404(gallery_data.materials, _name(request, "session")))
-
-    async def api_configurations(request: Request):
-        return JSONResponse(data_or_404(gallery_data.configurations, _name(request, "session"),
-                                        _name(request, "material"), **configuration_query(request)))  # fmt: skip
-
-    async def api_shot(request: Request):
-        return JSONResponse(data_or_404(gallery_data.shot, _name(request, "session"), request.path_params["shot_id"]))
-
-    async def api_calibration(request: Request):
-        return JSONResponse(data_or_404(gallery_data.calibration, _name(request, "session")))
-
-    # -- images -------------------------------------------------------------------------
-
-    async def linear_image(request: Request):
-        """The object's linear RGB as half floats; its size in X-Width / X-Height."""
-        sha = request.path_params["sha"]
-        with open_workspace() as workspace:
-            object_file(workspace, sha)
-            rgb = rgb_of(workspace.objects.get(sha))
-        headers = {**_IMMUTABLE, "X-Width": str(rgb.shape[1]), "X-Height": str(rgb.shape[0]), "ETag": f'"{sha}"'}
-        return Response(half_float_buffer(rgb), media_type="application/octet-stream", headers=headers)
-
-    async def thumbnail(request: Request):
-        sha = request.path_params["sha"]
-        try:
-            width = int(request.query_params.get("w", "160"))
-        except ValueError:
-            raise HTTPException(400, "w: expected a whole number of pixels") from None
-        if not 8 <= width <= THUMBNAIL_MAX_WIDTH:
-            raise HTTPException(400, f"w: expected 8 .. {THUMBNAIL_MAX_WIDTH}")
-        display = request.query_params.get("display") == "1"
-        return Response(cached_thumbnail(sha, width, display), media_type="image/png", headers=_IMMUTABLE)
-
-    routes = [
+def _routes() -> list:
+    return [
         Route("/", index),
         Route("/s/{session}", session_page),
         Route("/s/{session}/m/{material}", material_page),
@@ -166,8 +78,179 @@ def create_app(workspace_root: str | os.PathLike) -> Starlette:
         Route("/thumbs/{sha}.png", thumbnail),
         Mount("/static", app=StaticFiles(directory=HERE / "static"), name="static"),
     ]
-    return Starlette(routes=routes)
 
+
+def _templates() -> Environment:
+    templates = Environment(loader=FileSystemLoader(HERE / "templates"), autoescape=select_autoescape(["html"]))
+    templates.filters["q"] = url_segment
+    templates.filters["num"] = _number
+    templates.filters["error_label"] = lambda name: _ERROR_IMAGE_LABELS.get(name, name.replace("_", " "))
+    templates.globals["error_images"] = list(ERROR_IMAGES)
+    templates.globals["display_referred_images"] = list(DISPLAY_REFERRED_IMAGES)
+    return templates
+
+
+def _render_thumbnail(root: Path, sha: str, width: int, display: bool) -> bytes:
+    """The PNG thumbnail of object `sha` (which the caller has checked with `_object_file`)."""
+    with Workspace(root, read_only=True) as workspace:
+        return thumbnail_png(rgb_of(workspace.objects.get(sha)), width, display_referred=display)
+
+
+# -- helpers --------------------------------------------------------------------------------
+
+
+def _open_workspace(request: Request) -> Workspace:
+    return Workspace(request.app.state.workspace_root, read_only=True)
+
+
+def _object_file(workspace: Workspace, sha: str) -> Path:
+    """The store file of a catalogued object, or 404: only a 64-hex name, known to the catalogue,
+    a regular file (not a symlink) whose real path lies inside the object store."""
+    if not _SHA256.fullmatch(sha) or not workspace.database.knows_object(sha):
+        raise HTTPException(404, "no such image")
+    path = workspace.objects.path(sha)
+    store = workspace.objects.root.resolve()
+    if path.is_symlink() or path.parent.is_symlink() or not path.is_file():
+        raise HTTPException(404, "no such image")
+    if store not in path.resolve().parents:
+        raise HTTPException(404, "no such image")
+    return path
+
+
+def _page(request: Request, name: str, **context) -> HTMLResponse:
+    html = request.app.state.templates.get_template(name).render(request=request, **context)
+    return HTMLResponse(html, headers=_SECURITY)
+
+
+def _data(request: Request, function: Callable, *args, **kwargs):
+    """`function(workspace, *args, **kwargs)`; its NotFound is 404, its ValueError 400."""
+    with _open_workspace(request) as workspace:
+        try:
+            return function(workspace, *args, **kwargs)
+        except gallery_data.NotFound as error:
+            raise HTTPException(404, str(error)) from None
+        except ValueError as error:
+            raise HTTPException(400, str(error)) from None
+
+
+def _configuration_query(request: Request) -> dict:
+    query = request.query_params
+    try:
+        number = int(query.get("page", "1"))
+    except ValueError:
+        raise HTTPException(400, "page: expected a whole number") from None
+    return {"sort": query.get("sort", "shot"), "model": query.get("model") or None,
+            "descending": query.get("order", "asc") == "desc", "split": query.get("split") or None,
+            "page": number}  # fmt: skip
+
+
+_ENTITY_TAG = re.compile(r'(?:W/)?("[^"]*")')
+
+
+def _not_modified(request: Request, etag: str) -> bool:
+    """Whether If-None-Match matches `etag` by RFC 9110's weak comparison (`*` matches anything
+    that exists: the caller has checked)."""
+    fields = request.headers.getlist("if-none-match")
+    if not fields:
+        return False
+    value = ", ".join(fields)
+    if value.strip() == "*":
+        return True
+    opaque = etag.removeprefix("W/")
+    return any(tag == opaque for tag in _ENTITY_TAG.findall(value))
+
+
+def _unchanged(etag: str) -> Response:
+    return Response(status_code=304, headers={**_IMMUTABLE, "ETag": etag})
+
+
+# -- pages ----------------------------------------------------------------------------------
+
+
+def index(request: Request) -> Response:
+    return _page(request, "index.html", sessions=_data(request, gallery_data.sessions))
+
+
+def session_page(request: Request) -> Response:
+    return _page(request, "session.html", **_data(request, gallery_data.materials, _name(request, "session")))
+
+
+def material_page(request: Request) -> Response:
+    data = _data(request, gallery_data.configurations, _name(request, "session"), _name(request, "material"),
+                 **_configuration_query(request))  # fmt: skip
+    return _page(request, "material.html", **data)
+
+
+def shot_page(request: Request) -> Response:
+    data = _data(request, gallery_data.shot, _name(request, "session"), request.path_params["shot_id"])
+    return _page(request, "shot.html", shot=data)
+
+
+def calibration_page(request: Request) -> Response:
+    return _page(request, "calibration.html", calibration=_data(request, gallery_data.calibration,
+                                                                _name(request, "session")))  # fmt: skip
+
+
+# -- JSON -----------------------------------------------------------------------------------
+
+
+def api_sessions(request: Request) -> Response:
+    return JSONResponse({"sessions": _data(request, gallery_data.sessions)})
+
+
+def api_materials(request: Request) -> Response:
+    return JSONResponse(_data(request, gallery_data.materials, _name(request, "session")))
+
+
+def api_configurations(request: Request) -> Response:
+    return JSONResponse(_data(request, gallery_data.configurations, _name(request, "session"),
+                              _name(request, "material"), **_configuration_query(request)))  # fmt: skip
+
+
+def api_shot(request: Request) -> Response:
+    return JSONResponse(_data(request, gallery_data.shot, _name(request, "session"), request.path_params["shot_id"]))
+
+
+def api_calibration(request: Request) -> Response:
+    return JSONResponse(_data(request, gallery_data.calibration, _name(request, "session")))
+
+
+# -- images ---------------------------------------------------------------------------------
+
+
+def linear_image(request: Request) -> Response:
+    """The object's linear RGB as half floats; its size in X-Width / X-Height."""
+    sha = request.path_params["sha"]
+    etag = f'"{sha}"'
+    with _open_workspace(request) as workspace:
+        _object_file(workspace, sha)
+        if _not_modified(request, etag):
+            return _unchanged(etag)
+        rgb = rgb_of(workspace.objects.get(sha))
+    headers = {**_IMMUTABLE, "X-Width": str(rgb.shape[1]), "X-Height": str(rgb.shape[0]), "ETag": etag}
+    return Response(half_float_buffer(rgb), media_type="application/octet-stream", headers=headers)
+
+
+def thumbnail(request: Request) -> Response:
+    """A tone-mapped PNG `w` pixels wide (`display=1`: a display-referred image, shown as it is)."""
+    sha = request.path_params["sha"]
+    try:
+        width = int(request.query_params.get("w", "160"))
+    except ValueError:
+        raise HTTPException(400, "w: expected a whole number of pixels") from None
+    if not 8 <= width <= THUMBNAIL_MAX_WIDTH:
+        raise HTTPException(400, f"w: expected 8 .. {THUMBNAIL_MAX_WIDTH}")
+    display = request.query_params.get("display") == "1"
+    etag = f'"{sha}-w{width}-{"display" if display else "scene"}"'
+    with _open_workspace(request) as workspace:
+        _object_file(workspace, sha)
+    if _not_modified(request, etag):
+        return _unchanged(etag)
+    png = request.app.state.thumbnail(sha, width, display)
+    return Response(png, media_type="image/png", headers={**_IMMUTABLE, "ETag": etag})
+
+
+# -- names in URLs --------------------------------------------------------------------------
 
 _PLAIN_NAME = re.compile(r"[A-Za-z0-9._-]+")
 

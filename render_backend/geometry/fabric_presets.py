@@ -1,4 +1,4 @@
-"""One preset per material of the seed's evaluation: its weave and yarn structure, and starting fiber parameters.
+"""One preset per material of Khungurn et al. 2015's evaluation (supplementary Section 5): its weave and yarn structure, and starting fiber parameters.
 
 | preset    | weave            | yarn spacing | plies x fibers | fiber radius | ply / fiber twist (turns/mm) |
 | --------- | ---------------- | ------------ | -------------- | ------------ | ---------------------------- |

@@ -13,10 +13,11 @@ INTEGRATOR = "path"
 
 def fiber_shapes(mi, fibers: Fibers, parameters: dict, folder: Path, quality=None) -> dict:
     """The scene's shapes: one `bsplinecurve` of all fibers with the `fiber_bcsdf` plugin."""
-    from render_backend.plugins.fiber_bcsdf import PLUGIN_NAME, register
+    from render_backend.plugins import fiber_bcsdf
+    from render_backend.plugins.registration import register_plugin
 
-    register(mi)
-    return curve_shapes(fibers, {"type": PLUGIN_NAME, **parameters_as_lists(parameters)}, folder)
+    bsdf = {"type": register_plugin(mi, fiber_bcsdf.PLUGIN), **parameters_as_lists(parameters)}
+    return curve_shapes(fibers, bsdf, folder)
 
 
 def curve_shapes(fibers: Fibers, bsdf: dict, folder: Path) -> dict:

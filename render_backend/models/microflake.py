@@ -56,9 +56,10 @@ def microflake_grid_shapes(mi, grid: VoxelGrid, parameters: dict, quality) -> di
 
 def microflake_medium(mi, grid: VoxelGrid, parameters: dict, *, max_optical_depth: float | None = None) -> dict:
     """The medium shape of a grid (voxelised fibers or a scan) with these fiber parameters."""
-    from render_backend.plugins.sggx_phase import PLUGIN_NAME, register
+    from render_backend.plugins import sggx_phase
+    from render_backend.plugins.registration import register_plugin
 
-    register(mi)
-    phase = {"type": PLUGIN_NAME, "sigma": float(np.sin(np.radians(parameters["beta_r_deg"])))}
+    sigma = float(np.sin(np.radians(parameters["beta_r_deg"])))
+    phase = {"type": register_plugin(mi, sggx_phase.PLUGIN), "sigma": sigma}
     return medium_shape(mi, grid, phase, single_scattering_albedo(parameters), max_optical_depth=max_optical_depth,
                         model="microflake")  # fmt: skip

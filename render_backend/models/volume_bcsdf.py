@@ -33,8 +33,8 @@ def volume_bcsdf_grid_shapes(mi, grid: VoxelGrid, parameters: dict, quality) -> 
 
 def volume_bcsdf_medium(mi, grid: VoxelGrid, parameters: dict, *, max_optical_depth: float | None = None) -> dict:
     """The medium shape of a grid (voxelised fibers or a scan) with these fiber parameters."""
-    from render_backend.plugins.bcsdf_phase import PLUGIN_NAME, register
+    from render_backend.plugins import bcsdf_phase
+    from render_backend.plugins.registration import register_plugin
 
-    register(mi)
-    phase = {"type": PLUGIN_NAME, **parameters_as_lists(parameters)}
+    phase = {"type": register_plugin(mi, bcsdf_phase.PLUGIN), **parameters_as_lists(parameters)}
     return medium_shape(mi, grid, phase, [1.0, 1.0, 1.0], max_optical_depth=max_optical_depth, model="volume-bcsdf")

@@ -1,12 +1,12 @@
-"""The seed's normalised Gaussian in theta (Section 2), with G(mu, sigma) in closed form by Lemma 2.1.
+"""The normalised Gaussian in theta of Khungurn et al. 2015 (supplementary Section 2), G(mu, sigma) by Lemma 2.1.
 
     g_bar(theta; mu, sigma) = g(theta; mu, sigma) / G(mu, sigma),
     G(mu, sigma) = integral over [-pi/2, pi/2] of g(theta; mu, sigma) Q(theta) dtheta,
 
-where Q is the seed's degree-8 polynomial bound Q(theta) >= cos^2(theta), so that
+where Q is the paper's degree-8 polynomial bound Q(theta) >= cos^2(theta), so that
 the integral of g_bar * cos^2 over [-pi/2, pi/2] is at most 1 (energy conservation).
-These are float64 numpy functions (radians); `render_backend.plugins.fiber_bcsdf` has the
-Dr.Jit versions the plugin runs.
+The float64 numpy functions (radians) are the reference; the `*_drjit` ones below are the
+same formulas in Dr.Jit, which the plugins run.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ def gaussian(theta, mu, sigma):
 
 
 def polynomial_q(theta):
-    """The seed's polynomial Q(theta), an upper bound of cos^2 on [-pi/2, pi/2]."""
+    """The paper's polynomial Q(theta), an upper bound of cos^2 on [-pi/2, pi/2]."""
     return np.polynomial.polynomial.polyval(np.asarray(theta, float), Q_COEFFICIENTS)
 
 
@@ -64,7 +64,7 @@ def _shift_to_mu(mu: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
 
 
 def lemma_coefficients(q, sigma) -> tuple[np.ndarray, list[np.ndarray]]:
-    """A and b_0 .. b_{k-1} of the seed's Lemma 2.1 for a polynomial q_0 .. q_k (k >= 2) in y = x - mu,
+    """A and b_0 .. b_{k-1} of the paper's Lemma 2.1 for a polynomial q_0 .. q_k (k >= 2) in y = x - mu,
     i.e. the lemma's recurrence with its mean at 0, where every term keeps its sign's meaning."""
     k = len(q) - 1
     if k < 2:
@@ -112,7 +112,7 @@ def gaussian_q_integral(mu, sigma, low=THETA_LOW, high=THETA_HIGH):
 
 
 def gaussian_normalization(mu, sigma):
-    """G(mu, sigma): the seed's normalisation of the Gaussian in theta (radians, arrays broadcast)."""
+    """G(mu, sigma): the paper's normalisation of the Gaussian in theta (radians, arrays broadcast)."""
     return gaussian_q_integral(mu, sigma)
 
 

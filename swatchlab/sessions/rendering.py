@@ -7,18 +7,17 @@ preset's overridden by the manifest's `[materials.M.parameters]`.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from catalog import Workspace
-from catalog.workspace import RenderRecord
-from configuration import Configuration, MaterialSpec, parameters_as_lists
+from catalog import RenderRecord, ShotImage, StoredRender, Workspace
+from configuration import MaterialSpec, parameters_as_lists
 from configuration.vocabulary import FIBER_PARAMETERS
 from ingest import parse_session
+from render_backend.settings import RenderSettings
 from swatchlab.executors import DEFAULT_RETRIES, InProcess, JobFailed
-from swatchlab.jobs import RenderJob, run_render_job
+from swatchlab.jobs import RenderJob, RenderRunner
 
 
 class RenderJobError(ValueError):
@@ -72,51 +71,31 @@ def render_session(
     workspace: Workspace,
     session_name: str,
     *,
-    model: str = "fiber",
-    quality: str = "preview",
-    spp: int | None = None,
-    seed: int = 0,
-    target_noise: float | None = None,
-    max_spp: int | None = None,
-    max_seconds: float | None = None,
+    model: str,
+    settings: RenderSettings,
     executor=None,
     retries: int = DEFAULT_RETRIES,
     on_progress: Callable[[RenderOutcome], None] | None = None,
     on_skip: Callable[[str, str], None] | None = None,
 ) -> list[RenderOutcome]:
-    """Render the newest image of every sample shot of `session_name` on `executor` (in this process when
-    None); returns one outcome per shot: rendered, reused (another shot's identical job), unchanged (this
-    shot's result is already catalogued) or failed (after `retries` more attempts; the message says why).
-    A shot the model cannot render (a scanned material for the fiber model) is skipped: `on_skip(file,
-    why)`. Only this process writes the catalogue, each render as it arrives."""
-    from render_backend.models.registry import appearance_model
-
-    model_spec = appearance_model(model)
-    manifest = workspace.latest_manifest(session_name)
+    """Render the newest image of every sample shot of `session_name` with `model`, as `settings` says, on
+    `executor` (in this process when None); returns one outcome per shot: rendered, reused (another shot's
+    identical job), unchanged (this shot's result is already catalogued) or failed (after `retries` more
+    attempts; the message says why). A shot the model cannot render (a scanned material for the fiber
+    model) is skipped: `on_skip(file, why)`. Only this process writes the catalogue, each render as it
+    arrives. The jobs run through one `RenderRunner` of this call's: its scene cache serves them in this
+    process, and each worker process of a pool or cluster holds its own copy (`swatchlab.executors`)."""
+    manifest = workspace.images.newest_manifest(session_name)
     if manifest is None:
-        known = ", ".join(workspace.session_names()) or "none yet"
+        known = ", ".join(workspace.images.sessions()) or "none yet"
         raise RenderJobError(
             f"no session {session_name!r} in {workspace.root} (sessions: {known}); run swatchlab ingest"
         )
-    session = parse_session(manifest["text"].encode(), manifest["root"])
-    shots = [row for row in workspace.images_of_session(session_name) if row["role"] == "sample"]
+    session = parse_session(manifest.text.encode(), manifest.root)
+    shots = [row for row in workspace.images.of_session(session_name) if row.role == "sample"]
     if not shots:
         raise RenderJobError(f"session {session_name!r} has no ingested sample shots to render")
-    planned = []  # (shot row, fit id, job, key)
-    for row in shots:
-        spec = session.materials[row["material"]]
-        if spec.scanned and model_spec.grid_shapes is None:
-            if on_skip:
-                on_skip(row["file"], f"material {spec.name!r} is a scanned grid; the {model} model needs fiber curves")
-            continue
-        # The volume models are built from the fiber parameters too, so a fit serves every model.
-        fitted = workspace.latest_fit(session_name, row["material"])
-        parameters = json.loads(fitted["parameters"]) if fitted else material_parameters(spec)
-        job = RenderJob(configuration=Configuration.from_dict(json.loads(row["configuration"])), model=model,
-                        parameters=parameters, quality=quality, resolution=(row["width"], row["height"]),
-                        fabric=fabric_of(spec, session.root), seed=seed, spp=spp, target_noise=target_noise,
-                        max_spp=max_spp, max_seconds=max_seconds, label=row["file"])  # fmt: skip
-        planned.append((row, fitted["id"] if fitted else None, job, job.key()))
+    planned = _planned_jobs(workspace, session_name, session, shots, model, settings, on_skip)
 
     outcomes: list[RenderOutcome] = []
 
@@ -127,70 +106,95 @@ def render_session(
 
     to_run: dict[str, list[int]] = {}  # job key -> indices into `planned` (identical jobs render once)
     for index, (row, fit_id, _, key) in enumerate(planned):
-        existing = workspace.render_by_job_key(key)
-        newest = workspace.newest_render(row["id"], model)
-        if existing is not None and newest is not None and newest["id"] == existing["id"]:
+        existing = workspace.renders.for_job(key)
+        newest = workspace.renders.newest(row.image_id, model)
+        if existing is not None and newest is not None and newest.id == existing.id:
             finish(_outcome(workspace, row, existing, "unchanged"))
         elif existing is not None:
-            record = replace(_record_of_row(workspace, existing), shot_id=row["shot_id"], image_id=row["id"],
-                             fit_id=fit_id)  # fmt: skip
-            render_id = workspace.add_render(record)
-            finish(_outcome(workspace, row, workspace.render(render_id), "reused"))
+            record = _record_of_row(workspace, existing, shot_id=row.shot_id, image_id=row.image_id, fit_id=fit_id)
+            render_id = workspace.renders.add(record)
+            finish(_outcome(workspace, row, workspace.renders.get(render_id), "reused"))
         else:
             to_run.setdefault(key, []).append(index)
-    keys = list(to_run)
-    jobs = [planned[to_run[key][0]][2] for key in keys]
     own = executor is None
     executor = executor or InProcess()
     try:
-        for job_index, result in executor.run(run_render_job, jobs, retries=retries):
-            for position, index in enumerate(to_run[keys[job_index]]):
-                row, fit_id, job, key = planned[index]
-                if isinstance(result, JobFailed):
-                    finish(RenderOutcome(file=row["file"], material=row["material"], model=model, status="failed",
-                                         error=f"{result.error} (after {result.attempts} attempts)"))  # fmt: skip
-                    continue
-                sha, size = workspace.objects.put({"RGB": result.image})
-                record = render_record(row, result, sha, size, seed=seed, fit_id=fit_id, job_key=key,
-                                       target_noise=job.target_noise)  # fmt: skip
-                render_id = workspace.add_render(record)
-                finish(_outcome(workspace, row, workspace.render(render_id), "rendered" if position == 0 else "reused"))
+        _run_planned(workspace, planned, to_run, model, executor, retries, finish)
     finally:
         if own:
             executor.close()
-    order = {row["file"]: i for i, row in enumerate(shots)}
+    order = {row.file: i for i, row in enumerate(shots)}
     return sorted(outcomes, key=lambda o: order[o.file])
 
 
-def _outcome(workspace: Workspace, shot, render, status: str) -> RenderOutcome:
-    return RenderOutcome(file=shot["file"], material=shot["material"], model=render["model"], status=status,
-                         render=render["object_sha256"], render_path=str(workspace.objects.path(render["object_sha256"])),
-                         spp=render["spp"], seconds=render["seconds"], noise=render["noise"],
-                         fibers_kept=render["fibers_kept"], control_points=render["control_points"],
-                         fit_id=render["fit_id"], target_noise=render["target_noise"])  # fmt: skip
+def _planned_jobs(workspace: Workspace, session_name: str, session, shots: list, model: str,
+                  settings: RenderSettings, on_skip) -> list[tuple]:  # fmt: skip
+    """(shot row, fit id, job, key) of each shot `model` can render; `on_skip` hears of the others."""
+    from render_backend.models.registry import appearance_model
+
+    model_spec = appearance_model(model)
+    planned = []
+    for row in shots:
+        spec = session.materials[row.material]
+        if spec.scanned and model_spec.grid_shapes is None:
+            if on_skip:
+                on_skip(row.file, f"material {spec.name!r} is a scanned grid; the {model} model needs fiber curves")
+            continue
+        # The volume models are built from the fiber parameters too, so a fit serves every model.
+        fitted = workspace.fits.newest(session_name, row.material)
+        parameters = fitted.parameters if fitted else material_parameters(spec)
+        job = RenderJob(configuration=row.configuration, model=model, parameters=parameters, settings=settings,
+                        resolution=(row.width, row.height), fabric=fabric_of(spec, session.root),
+                        label=row.file)  # fmt: skip
+        planned.append((row, fitted.id if fitted else None, job, job.key()))
+    return planned
 
 
-def _record_of_row(workspace: Workspace, row) -> RenderRecord:
-    """A catalogued render as a record (to catalogue the same object for another shot)."""
-    values = {name: row[name] for name in RenderRecord.__dataclass_fields__ if name != "object_bytes"}
-    values["parameters"] = json.loads(values["parameters"])
-    size = workspace.objects.path(row["object_sha256"]).stat().st_size
-    return RenderRecord(**values, object_bytes=size)
+def _run_planned(workspace: Workspace, planned: list[tuple], to_run: dict[str, list[int]], model: str, executor,
+                 retries: int, finish: Callable[[RenderOutcome], None]) -> None:  # fmt: skip
+    """Render each job of `to_run` once on `executor`, cataloguing its result for every shot that asked for it."""
+    keys = list(to_run)
+    jobs = [planned[to_run[key][0]][2] for key in keys]
+    for job_index, result in executor.run(RenderRunner(), jobs, retries=retries):
+        for position, index in enumerate(to_run[keys[job_index]]):
+            row, fit_id, job, key = planned[index]
+            if isinstance(result, JobFailed):
+                finish(RenderOutcome(file=row.file, material=row.material, model=model, status="failed",
+                                     error=f"{result.error} (after {result.attempts} attempts)"))  # fmt: skip
+                continue
+            sha, size = workspace.objects.put({"RGB": result.image})
+            record = render_record(row, result, sha, size, seed=job.settings.seed, fit_id=fit_id, job_key=key,
+                                   target_noise=job.settings.target_noise)  # fmt: skip
+            render_id = workspace.renders.add(record)
+            finish(_outcome(workspace, row, workspace.renders.get(render_id), "rendered" if position == 0 else "reused"))
 
 
-def render_record(row, result, sha: str, size: int, *, seed: int, fit_id: int | None = None,
+def _outcome(workspace: Workspace, shot: ShotImage, render: StoredRender, status: str) -> RenderOutcome:
+    return RenderOutcome(file=shot.file, material=shot.material, model=render.model, status=status,
+                         render=render.object_sha256, render_path=str(workspace.objects.path(render.object_sha256)),
+                         spp=render.spp, seconds=render.seconds, noise=render.noise,
+                         fibers_kept=render.fibers_kept, control_points=render.control_points,
+                         fit_id=render.fit_id, target_noise=render.target_noise)  # fmt: skip
+
+
+def _record_of_row(workspace: Workspace, render: StoredRender, **changes) -> RenderRecord:
+    """A catalogued render as a record, with `changes` (to catalogue the same object for another shot)."""
+    return render.as_record(workspace.objects.path(render.object_sha256).stat().st_size, **changes)
+
+
+def render_record(row: ShotImage, result, sha: str, size: int, *, seed: int, fit_id: int | None = None,
                   job_key: str | None = None, target_noise: float | None = None) -> RenderRecord:  # fmt: skip
     """The catalogue row of `result` (a `RenderResult`) of the shot image `row`, stored as object `sha`."""
     return RenderRecord(
-        shot_id=row["shot_id"],
-        image_id=row["id"],
+        shot_id=row.shot_id,
+        image_id=row.image_id,
         model=result.model,
         parameters=parameters_as_lists(result.parameters),
         quality=result.quality,
         spp=result.spp,
         seed=seed,
-        width=row["width"],
-        height=row["height"],
+        width=row.width,
+        height=row.height,
         seconds=result.seconds,
         noise=result.noise,
         fibers_kept=result.fibers_kept,

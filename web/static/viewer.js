@@ -4,8 +4,9 @@
 (function () {
   const root = document.getElementById("viewer");
   if (!root) return;
-  const DISPLAY_REFERRED = new Set(["false_colour", "flip"]);
-  const DIFF_MODES = ["", "relative", "false_colour", "flip"];
+  // The error images and which of them are display-referred: configuration/vocabulary.py, via the page.
+  const DISPLAY_REFERRED = new Set(JSON.parse(root.dataset.displayReferred));
+  const DIFF_MODES = ["", ...JSON.parse(root.dataset.errorImages)];
   const EV_STEP = 0.5;
 
   const HALF = (function () {

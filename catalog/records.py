@@ -1,0 +1,404 @@
+"""The catalogue's records: what a write takes (`...Record`) and what a read returns (`Stored...`, `Shot...`),
+frozen, with every JSON column already decoded (a shot's configuration as a `Configuration`).
+
+Reads build their records from `sqlite3.Row`s here, so no caller parses a column's JSON text.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from configuration import Configuration
+from configuration.vocabulary import ERROR_IMAGES, METRIC_NAMES
+
+# The images a comparison stores beside its metrics, each in a `<name>_sha256` column.
+COMPARISON_IMAGES: tuple[str, ...] = ("photo", *ERROR_IMAGES)
+
+
+def _from_row(cls, row: sqlite3.Row, **decoded: Any):
+    """A `cls` of `row`'s columns of the same names, with `decoded` ones given instead."""
+    return cls(**{f.name: decoded[f.name] if f.name in decoded else row[f.name] for f in fields(cls)})
+
+
+def decode_configuration(text: str) -> Configuration | None:
+    """A shot's configuration column as a `Configuration` (None for a shot without one: a dark frame)."""
+    data = json.loads(text)
+    return None if data is None else Configuration.from_dict(data)
+
+
+# -- writes --------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ImageRecord:
+    """One ingested image version, as it crosses from ingest into the catalogue."""
+
+    shot_id: int
+    raw_sha256: str
+    raw_bytes: int
+    recipe: dict
+    object_sha256: str
+    object_bytes: int
+    mask_sha256: str | None
+    mask_bytes: int
+    width: int
+    height: int
+    iso: float
+    exposure_s: float
+    f_number: float
+    scale: float
+    clipped_fraction: float
+    dark_image_id: int | None
+    seconds: float
+
+
+@dataclass(frozen=True)
+class RenderRecord:
+    """One render of a shot's configuration, as it crosses into the catalogue."""
+
+    shot_id: int
+    image_id: int
+    model: str
+    parameters: dict
+    quality: str
+    spp: int
+    seed: int
+    width: int
+    height: int
+    seconds: float
+    noise: float
+    fibers_kept: int
+    control_points: int
+    variant: str
+    object_sha256: str
+    object_bytes: int
+    fit_id: int | None = None  # the fit whose parameters it rendered, if any
+    job_key: str | None = None  # the content address of its inputs (`swatchlab.jobs.RenderJob.key`)
+    target_noise: float | None = None  # the noise it rendered to; None: a fixed spp
+
+
+@dataclass(frozen=True)
+class FitRecord:
+    """A fit of one material's parameters, as it crosses into the catalogue."""
+
+    session: str
+    material: str
+    model: str
+    calibration_id: int | None
+    parameters: dict
+    initial: dict
+    settings: dict
+    history: dict  # losses and parameter trajectories per iteration
+    loss: float
+    iterations: int
+    seconds: float
+    variant: str
+    plot: str | None
+
+
+@dataclass(frozen=True)
+class EvaluationRecord:
+    """A fit's render of one shot and its error against the calibrated photograph."""
+
+    render: RenderRecord
+    split: str
+    loss: float
+    rmse: float
+    pixels: int
+
+
+@dataclass(frozen=True)
+class ComparisonRecord:
+    """A comparison of one render with its calibrated photograph, as it crosses into the catalogue (its
+    images, photo and error images, go beside it as objects)."""
+
+    render_id: int
+    image_id: int
+    shot_id: int
+    calibration_id: int | None
+    model: str
+    split: str
+    aligned: bool
+    shift_y: float
+    shift_x: float
+    rmse: float
+    relative_mse: float
+    relative_epsilon: float
+    ssim: float
+    ssim_exposure: float
+    flip: float
+    delta_e: float
+    pixels: int
+    seconds: float
+
+    @property
+    def metrics(self) -> dict[str, float]:
+        """The metrics by their vocabulary names (`configuration.vocabulary.METRIC_NAMES`)."""
+        return {name: getattr(self, name) for name in METRIC_NAMES}
+
+
+# -- reads ---------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StoredManifest:
+    """One version of a session's manifest: its text and the folder its files were read from."""
+
+    id: int
+    session_id: int
+    sha256: str
+    root: str
+    text: str
+    created_at: str
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> StoredManifest:
+        return _from_row(cls, row)
+
+
+@dataclass(frozen=True)
+class StoredImage:
+    """One ingested image version (`recipe` decoded)."""
+
+    id: int
+    shot_id: int
+    raw_sha256: str
+    raw_bytes: int
+    recipe: dict
+    object_sha256: str
+    mask_sha256: str | None
+    width: int
+    height: int
+    iso: float
+    exposure_s: float
+    f_number: float
+    scale: float
+    clipped_fraction: float
+    dark_image_id: int | None
+    seconds: float
+    created_at: str
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> StoredImage:
+        return _from_row(cls, row, recipe=json.loads(row["recipe"]))
+
+
+@dataclass(frozen=True)
+class ShotImage:
+    """A shot of a session's newest manifest with its newest image: what the later stages work from."""
+
+    shot_id: int
+    shot_index: int
+    file: str
+    role: str  # chart | sample | dark
+    material: str | None
+    split: str | None  # fit | holdout (samples)
+    configuration: Configuration | None
+    image_id: int
+    object_sha256: str
+    mask_sha256: str | None
+    width: int
+    height: int
+    scale: float
+    clipped_fraction: float
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> ShotImage:
+        """Of a row of the shot's columns and its image's (`image_id` for the image's `id`)."""
+        return _from_row(cls, row, configuration=decode_configuration(row["configuration"]))
+
+
+@dataclass(frozen=True)
+class StoredRender:
+    """One catalogued render (`parameters` decoded)."""
+
+    id: int
+    shot_id: int
+    image_id: int
+    model: str
+    parameters: dict
+    quality: str
+    spp: int
+    seed: int
+    width: int
+    height: int
+    seconds: float
+    noise: float
+    fibers_kept: int
+    control_points: int
+    variant: str
+    object_sha256: str
+    created_at: str
+    fit_id: int | None
+    job_key: str | None
+    target_noise: float | None
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> StoredRender:
+        return _from_row(cls, row, parameters=json.loads(row["parameters"]))
+
+    def as_record(self, object_bytes: int, **changes: Any) -> RenderRecord:
+        """This render as a record to catalogue again (the same object for another shot), with `changes`."""
+        values = {f.name: getattr(self, f.name) for f in fields(RenderRecord) if f.name != "object_bytes"}
+        return RenderRecord(**{**values, **changes}, object_bytes=object_bytes)
+
+
+@dataclass(frozen=True)
+class ShotRender:
+    """The newest render of one model of a sample shot's newest image, with the shot it renders."""
+
+    render: StoredRender
+    shot_index: int
+    file: str
+    material: str
+    split: str
+    configuration: Configuration
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> ShotRender:
+        return cls(render=StoredRender.from_row(row), shot_index=row["shot_index"], file=row["file"],
+                   material=row["material"], split=row["split"],
+                   configuration=decode_configuration(row["configuration"]))  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class StoredCalibration:
+    """One colour calibration of a chart shot: its 3 x 3 matrix (read-only numpy) and the whole `calib` report."""
+
+    id: int
+    shot_id: int
+    image_id: int
+    matrix: np.ndarray
+    anchor_index: int
+    white_residual: float
+    mean_delta_e: float
+    verdict: str
+    report: dict
+    spp: int
+    seconds: float
+    created_at: str
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> StoredCalibration:
+        matrix = np.array(json.loads(row["matrix"]), dtype=np.float64)
+        matrix.setflags(write=False)
+        return _from_row(cls, row, matrix=matrix, report=json.loads(row["report"]))
+
+
+@dataclass(frozen=True)
+class StoredFit:
+    """One fit of a material (`parameters`, `initial`, `settings` and `history` decoded)."""
+
+    id: int
+    session_id: int
+    material: str
+    model: str
+    calibration_id: int | None
+    parameters: dict
+    initial: dict
+    settings: dict
+    history: dict
+    loss: float
+    iterations: int
+    seconds: float
+    variant: str
+    plot: str | None
+    created_at: str
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> StoredFit:
+        decoded = {name: json.loads(row[name]) for name in ("parameters", "initial", "settings", "history")}
+        return _from_row(cls, row, **decoded)
+
+
+@dataclass(frozen=True)
+class StoredEvaluation:
+    """A fit's error on one shot, with the shot's file and the evaluation render's object."""
+
+    id: int
+    fit_id: int
+    shot_id: int
+    render_id: int
+    split: str
+    loss: float
+    rmse: float
+    pixels: int
+    file: str
+    render_sha256: str
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> StoredEvaluation:
+        return _from_row(cls, row)
+
+
+@dataclass(frozen=True)
+class StoredComparison:
+    """One catalogued comparison, with its shot (file, material, index) and its render (object, fit, quality)."""
+
+    id: int
+    render_id: int
+    image_id: int
+    shot_id: int
+    calibration_id: int | None
+    model: str
+    split: str
+    aligned: bool
+    shift_y: float
+    shift_x: float
+    rmse: float
+    relative_mse: float
+    relative_epsilon: float
+    ssim: float
+    ssim_exposure: float
+    flip: float
+    delta_e: float
+    pixels: int
+    photo_sha256: str
+    relative_sha256: str
+    false_colour_sha256: str
+    flip_sha256: str
+    seconds: float
+    created_at: str
+    file: str
+    material: str
+    shot_index: int
+    render_sha256: str
+    fit_id: int | None
+    quality: str
+    spp: int
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> StoredComparison:
+        return _from_row(cls, row, aligned=bool(row["aligned"]))
+
+    @property
+    def metrics(self) -> dict[str, float]:
+        """The metrics by their vocabulary names (`configuration.vocabulary.METRIC_NAMES`)."""
+        return {name: getattr(self, name) for name in METRIC_NAMES}
+
+    @property
+    def images(self) -> dict[str, str]:
+        """The object of each of its images (`COMPARISON_IMAGES`: the photo, then the error images)."""
+        return {name: getattr(self, f"{name}_sha256") for name in COMPARISON_IMAGES}
+
+
+@dataclass(frozen=True)
+class MetricMeans:
+    """The mean of each metric over a group of comparisons of one material, model and split; a metric with no
+    finite value in the group is None. `shots`: how many comparisons the group holds."""
+
+    material: str
+    model: str
+    split: str
+    shots: int
+    means: dict[str, float | None]
+
+    def as_dict(self) -> dict:
+        """{material, model, split, shots, <metric>: mean, ...}, as the compare report prints it."""
+        return {"material": self.material, "model": self.model, "split": self.split, "shots": self.shots,
+                **self.means}  # fmt: skip
