@@ -56,6 +56,7 @@ def count_calibrations(workspace) -> int:
     return sqlite3.connect(workspace / "catalog.sqlite").execute("SELECT COUNT(*) FROM calibrations").fetchone()[0]
 
 
+@pytest.mark.slow
 def test_nominal_chart_white_exact_and_small_delta_e(chart_session, tmp_path):
     report_png = tmp_path / "report.png"
     code, report, stderr = calibrate(chart_session, "nominal.dng", "--report", str(report_png))
@@ -80,6 +81,7 @@ def test_nominal_chart_white_exact_and_small_delta_e(chart_session, tmp_path):
         assert workspace.calibrations.newest("no-such-session") is None
 
 
+@pytest.mark.slow
 def test_dark_and_near_clipping_exposures_solve_like_the_nominal(chart_session):
     nominal = calibrate(chart_session, "nominal.dng")[1]["delta_e"]["mean"]
     for shot in ("dark.dng", "bright.dng"):
@@ -89,6 +91,7 @@ def test_dark_and_near_clipping_exposures_solve_like_the_nominal(chart_session):
         assert abs(report["delta_e"]["mean"] - nominal) <= 0.3, (shot, report["delta_e"]["mean"], nominal)
 
 
+@pytest.mark.slow
 def test_a_clipped_white_falls_back_to_the_next_neutral(chart_session):
     code, report, stderr = calibrate(chart_session, "clipped.dng")
     assert code == 0, stderr

@@ -18,6 +18,8 @@ SHOTS = (
     ("felt_under.dng", "felt", "holdout", 60, 90, -40),
 )
 
+pytestmark = pytest.mark.slow  # builds a rendered workspace (minutes on 2 cores); `make test` runs it
+
 
 def cli(workspace, *args):
     return run_cli(*args, "--workspace", str(workspace))

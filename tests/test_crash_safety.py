@@ -66,6 +66,7 @@ def _complete(session, workspace, jobs: int = 1) -> dict:
     return json.loads(out)
 
 
+@pytest.mark.slow
 def test_sigkill_at_random_moments_then_rerun(crash_session, tmp_path):
     started = time.perf_counter()
     clean = _complete(crash_session, tmp_path / "clean")

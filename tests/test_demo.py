@@ -6,11 +6,14 @@ import hashlib
 import json
 
 import numpy as np
+import pytest
 from conftest import DEMO_TRUTH_SPP, run_cli
 
 from catalog import Workspace
 from ingest import load_session
 from swatchlab.demo.session import write_demo_session
+
+pytestmark = pytest.mark.slow  # builds a rendered workspace (minutes on 2 cores); `make test` runs it
 
 
 def _digest(folder) -> dict:

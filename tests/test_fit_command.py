@@ -25,6 +25,8 @@ SHOTS = (
     ("low_under_behind.dng", "holdout", 35, -90, -50),
 )
 
+pytestmark = pytest.mark.slow  # builds a rendered workspace (minutes on 2 cores); `make test` runs it
+
 
 def cli(workspace, *args):
     return run_cli(*args, "--workspace", str(workspace))

@@ -87,6 +87,7 @@ def test_gradients_are_finite_at_the_corners_of_the_domain(which):
         assert np.abs(gradient).max() > 0  # the parameters reach the image
 
 
+@pytest.mark.slow
 def test_a_fit_recovers_known_parameters_within_a_tenth_of_each_range():
     """Photographs rendered from TRUTH (another seed, the same fabric); the fit starts at the cotton preset."""
     targets = synthetic_targets(TRUTH, "cotton", resolution=(32, 24), spp=1024)
@@ -110,6 +111,7 @@ def iterations_to_converge(result, truth, tolerance: float) -> int:
     return next((k for k, error in enumerate(errors) if error < tolerance), len(errors) + 1000)
 
 
+@pytest.mark.slow
 def test_rescaled_parameters_converge_in_fewer_iterations_than_raw_ones():
     """Each parameterisation at its best single learning rate of a small sweep (the claim of Khungurn et al. 2015, supplementary Section 3)."""
     # TT widths tens of degrees from the start, albedos a few tenths: no single raw step size suits both.

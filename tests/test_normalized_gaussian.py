@@ -43,6 +43,7 @@ def reference() -> np.ndarray:
     return np.array([quadrature_g_q(mu, sigma) for mu, sigma in GRID])
 
 
+@pytest.mark.slow
 def test_float64_matches_50_digit_quadrature(reference):
     mu, sigma = np.array(GRID).T
     relative = np.abs(gaussian_normalization(mu, sigma) / reference - 1)

@@ -43,6 +43,7 @@ def test_visible_region_is_what_the_camera_sees():
     assert (turned.x1 - turned.x0) == pytest.approx(narrow.y1 - narrow.y0, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_a_narrow_view_builds_far_fewer_fibers_and_renders_the_same(tmp_path):
     quality = quality_preset("preview")
     few = sample_fibers(NARROW, "cotton", RESOLUTION, quality)
@@ -123,6 +124,7 @@ def test_shots_that_differ_in_their_light_share_one_scene_and_render_the_same():
     assert not np.allclose(shared[0].image, shared[1].image)
 
 
+@pytest.mark.slow
 def test_a_warm_scene_cache_changes_no_pixel_and_keeps_only_its_size():
     """Renders through a cache (hits with the light moved there and back, and a second camera that evicts the
     first from a cache of one) give the bytes of renders with no cache at all."""
@@ -155,6 +157,7 @@ def test_a_warm_scene_cache_changes_no_pixel_and_keeps_only_its_size():
     )
 
 
+@pytest.mark.slow
 def test_sample_region_mask_is_where_the_sample_renders():
     from configuration.sample_region import sample_region_mask
 

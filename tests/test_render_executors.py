@@ -15,6 +15,8 @@ from catalog import Workspace
 from render_backend.settings import RenderSettings
 from swatchlab.executors import DaskCluster, InProcess, JobFailed, LocalPool
 
+pytestmark = pytest.mark.slow  # builds a rendered workspace (minutes on 2 cores); `make test` runs it
+
 LIGHTS = ([0.2, 0.0, 0.4], [0.0, 0.25, 0.3], [-0.2, 0.1, 0.35], [0.1, -0.2, 0.45], [0.3, 0.3, 0.2], [-0.1, -0.3, 0.3])
 
 

@@ -13,6 +13,7 @@ RESOLUTION = (16, 12)
 TARGET = 0.2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["fiber", "microflake"])
 def test_the_noise_reached_is_the_target_measured_against_a_reference(model):
     configuration = apparatus_configuration(60.0, 0.0, 30.0)

@@ -293,6 +293,7 @@ def aligned_slab(path, *, optical_depth=2.0, radius=4e-6, thickness=2e-4, half=6
     return path
 
 
+@pytest.mark.slow
 def test_volume_bcsdf_agrees_with_the_fiber_model_on_a_slab_of_dense_aligned_fibers(tmp_path):
     """Mean radiance of the sample region within 10% front-lit, back-lit and at grazing light, at a voxel
     size holding many fibers (finer voxels break the volume's Poisson assumption: one fiber across a
