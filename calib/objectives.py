@@ -9,6 +9,9 @@ luminance over that patch's reference Y under D65 (`_white_reference_y`, about
 report's. ΔE00 is colour-science's `delta_E(method="CIE 2000")`, as in the
 report.
 
+`unconstrained_optimum` is the same minimum over all nine entries of a 3x3:
+what no white constraint would cost (the report's comparison).
+
 The minimiser is scipy's BFGS over a matrix's free parameters from a given
 start (the least-squares solution), with the gradient by central differences
 taken in one batched evaluation and fixed options: no random starts, the same
@@ -101,3 +104,31 @@ def minimise_mean_delta_e(matrices_of: Callable[[np.ndarray], np.ndarray], start
         if value < best_value:
             best, best_value = found, value
     return best
+
+
+def unconstrained_optimum(camera_rgb, target_rgb, reference_white: float, weights=None, *, starts=()) -> np.ndarray:
+    """The 3x3 M (target = M @ camera) of least weighted mean CIEDE2000 over N patches (N x 3 each, linear,
+    the target in Rec.709), with no constraint: what any 3x3 matrix can reach on them, to show what matching the
+    white exactly costs. Lab white at `reference_white` (Rec.709 Y in the target's units).
+
+    The minimiser starts from the best by mean ΔE00 of the unconstrained weighted least squares and the
+    matrices `starts` (3 x 3 each: pass the white-exact one, and the result is never worse than it). Each
+    side is divided by its channels' largest magnitude first, so the nine parameters are O(1) whatever the
+    exposure (the gradient's step is absolute)."""
+    camera = np.asarray(camera_rgb, dtype=float)
+    target = np.asarray(target_rgb, dtype=float)
+    w = np.ones(len(camera)) if weights is None else np.asarray(weights, dtype=float)
+    scale_camera = np.maximum(np.abs(camera).max(axis=0), np.finfo(float).tiny)
+    scale_target = np.maximum(np.abs(target).max(axis=0), np.finfo(float).tiny)
+
+    def matrices_of(parameters: np.ndarray) -> np.ndarray:  # P x 9 -> P x 3 x 3, undoing the scaling
+        return scale_target[:, None] * parameters.reshape(-1, 3, 3) / scale_camera
+
+    sqrt_w = np.sqrt(w)[:, None]
+    least_squares = np.linalg.lstsq(camera * sqrt_w, target * sqrt_w, rcond=None)[0].T
+    candidates = [least_squares, *(np.asarray(m, dtype=float) for m in starts)]
+    start = min(candidates, key=lambda m: np.nan_to_num(mean_delta_e_2000(m, camera, target, reference_white, w),
+                                                        nan=np.inf))  # fmt: skip
+    scaled = start * scale_camera / scale_target[:, None]
+    found = minimise_mean_delta_e(matrices_of, scaled.ravel(), camera, target, reference_white, w)
+    return matrices_of(found)[0]

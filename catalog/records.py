@@ -213,39 +213,27 @@ class ShotImage:
         return _from_row(cls, row, configuration=decode_configuration(row["configuration"]))
 
 
-@dataclass(frozen=True)
-class StoredRender:
-    """One catalogued render (`parameters` decoded)."""
+@dataclass(frozen=True, kw_only=True)
+class StoredRender(RenderRecord):
+    """One catalogued render: the record it was written from (`parameters` decoded, `object_bytes` its
+    object's size as the catalogue holds it), with its id and time."""
 
     id: int
-    shot_id: int
-    image_id: int
-    model: str
-    parameters: dict
-    quality: str
-    spp: int
-    seed: int
-    width: int
-    height: int
-    seconds: float
-    noise: float
-    fibers_kept: int
-    control_points: int
-    variant: str
-    object_sha256: str
     created_at: str
-    fit_id: int | None
-    job_key: str | None
-    target_noise: float | None
 
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> StoredRender:
+        """From a row of `renders.*` with the object's size as `object_bytes` (`RENDER_COLUMNS`)."""
         return _from_row(cls, row, parameters=json.loads(row["parameters"]))
 
-    def as_record(self, object_bytes: int, **changes: Any) -> RenderRecord:
+    def as_record(self, **changes: Any) -> RenderRecord:
         """This render as a record to catalogue again (the same object for another shot), with `changes`."""
-        values = {f.name: getattr(self, f.name) for f in fields(RenderRecord) if f.name != "object_bytes"}
-        return RenderRecord(**{**values, **changes}, object_bytes=object_bytes)
+        return RenderRecord(**{**{f.name: getattr(self, f.name) for f in fields(RenderRecord)}, **changes})
+
+
+# What a read of renders selects: every column, and its object's size (joined from `objects`).
+RENDER_COLUMNS = "renders.*, objects.bytes AS object_bytes"
+RENDER_OBJECTS = "JOIN objects ON objects.sha256 = renders.object_sha256"
 
 
 @dataclass(frozen=True)
@@ -337,32 +325,15 @@ class StoredEvaluation:
 
 
 @dataclass(frozen=True)
-class StoredComparison:
-    """One catalogued comparison, with its shot (file, material, index) and its render (object, fit, quality)."""
+class StoredComparison(ComparisonRecord):
+    """One catalogued comparison (the record it was written from, and its id, images and time), with its shot
+    (file, material, index) and its render (object, fit, quality)."""
 
     id: int
-    render_id: int
-    image_id: int
-    shot_id: int
-    calibration_id: int | None
-    model: str
-    split: str
-    aligned: bool
-    shift_y: float
-    shift_x: float
-    rmse: float
-    relative_mse: float
-    relative_epsilon: float
-    ssim: float
-    ssim_exposure: float
-    flip: float
-    delta_e: float
-    pixels: int
     photo_sha256: str
     relative_sha256: str
     false_colour_sha256: str
     flip_sha256: str
-    seconds: float
     created_at: str
     file: str
     material: str
@@ -375,11 +346,6 @@ class StoredComparison:
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> StoredComparison:
         return _from_row(cls, row, aligned=bool(row["aligned"]))
-
-    @property
-    def metrics(self) -> dict[str, float]:
-        """The metrics by their vocabulary names (`configuration.vocabulary.METRIC_NAMES`)."""
-        return {name: getattr(self, name) for name in METRIC_NAMES}
 
     @property
     def images(self) -> dict[str, str]:

@@ -6,7 +6,7 @@ import json
 from dataclasses import asdict
 
 from catalog.database import NEWEST_MANIFEST, Database, utc_now
-from catalog.records import RenderRecord, ShotRender, StoredRender
+from catalog.records import RENDER_COLUMNS, RENDER_OBJECTS, RenderRecord, ShotRender, StoredRender
 
 
 class Renders:
@@ -33,19 +33,21 @@ class Renders:
 
     def get(self, render_id: int) -> StoredRender | None:
         """One render, or None."""
-        row = self.database.one("SELECT * FROM renders WHERE id = ?", (render_id,))
+        row = self.database.one(f"SELECT {RENDER_COLUMNS} FROM renders {RENDER_OBJECTS} WHERE renders.id = ?", (render_id,))
         return None if row is None else StoredRender.from_row(row)
 
     def newest(self, image_id: int, model: str) -> StoredRender | None:
         """The newest render of an image with a model (the one `of_session` lists), or None."""
         row = self.database.one(
-            "SELECT * FROM renders WHERE image_id = ? AND model = ? ORDER BY id DESC LIMIT 1", (image_id, model)
+            f"SELECT {RENDER_COLUMNS} FROM renders {RENDER_OBJECTS} WHERE image_id = ? AND model = ?"
+            " ORDER BY renders.id DESC LIMIT 1", (image_id, model)
         )
         return None if row is None else StoredRender.from_row(row)
 
     def for_job(self, job_key: str) -> StoredRender | None:
         """The newest render of a job (any shot) whose object is still in the store, or None."""
-        for row in self.database.execute("SELECT * FROM renders WHERE job_key = ? ORDER BY id DESC", (job_key,)):
+        query = f"SELECT {RENDER_COLUMNS} FROM renders {RENDER_OBJECTS} WHERE job_key = ? ORDER BY renders.id DESC"
+        for row in self.database.execute(query, (job_key,)):
             if self.database.objects.exists(row["object_sha256"]):
                 return StoredRender.from_row(row)
         return None
@@ -54,8 +56,8 @@ class Renders:
         """The newest render of each model for the newest image of every sample shot of the session's newest
         manifest, in shot order, then by model."""
         rows = self.database.all(
-            "SELECT renders.*, shots.file, shots.material, shots.split, shots.shot_index, shots.configuration"
-            " FROM renders JOIN shots ON renders.shot_id = shots.id"
+            f"SELECT {RENDER_COLUMNS}, shots.file, shots.material, shots.split, shots.shot_index, shots.configuration"
+            f" FROM renders {RENDER_OBJECTS} JOIN shots ON renders.shot_id = shots.id"
             " WHERE shots.role = 'sample' AND shots.manifest_id = "
             + NEWEST_MANIFEST
             + " AND renders.image_id = (SELECT MAX(id) FROM images WHERE images.shot_id = shots.id)"

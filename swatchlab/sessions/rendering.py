@@ -111,7 +111,7 @@ def render_session(
         if existing is not None and newest is not None and newest.id == existing.id:
             finish(_outcome(workspace, row, existing, "unchanged"))
         elif existing is not None:
-            record = _record_of_row(workspace, existing, shot_id=row.shot_id, image_id=row.image_id, fit_id=fit_id)
+            record = existing.as_record(shot_id=row.shot_id, image_id=row.image_id, fit_id=fit_id)
             render_id = workspace.renders.add(record)
             finish(_outcome(workspace, row, workspace.renders.get(render_id), "reused"))
         else:
@@ -175,11 +175,6 @@ def _outcome(workspace: Workspace, shot: ShotImage, render: StoredRender, status
                          spp=render.spp, seconds=render.seconds, noise=render.noise,
                          fibers_kept=render.fibers_kept, control_points=render.control_points,
                          fit_id=render.fit_id, target_noise=render.target_noise)  # fmt: skip
-
-
-def _record_of_row(workspace: Workspace, render: StoredRender, **changes) -> RenderRecord:
-    """A catalogued render as a record, with `changes` (to catalogue the same object for another shot)."""
-    return render.as_record(workspace.objects.path(render.object_sha256).stat().st_size, **changes)
 
 
 def render_record(row: ShotImage, result, sha: str, size: int, *, seed: int, fit_id: int | None = None,
