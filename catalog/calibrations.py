@@ -24,6 +24,11 @@ class Calibrations:
                 "report": json.dumps(report, sort_keys=True), "spp": spp, "seconds": seconds, "created_at": utc_now(),
             })  # fmt: skip
 
+    def get(self, calibration_id: int) -> StoredCalibration | None:
+        """The calibration of that id, or None."""
+        row = self.database.one("SELECT * FROM calibrations WHERE id = ?", (calibration_id,))
+        return None if row is None else StoredCalibration.from_row(row)
+
     def newest(self, session_name: str) -> StoredCalibration | None:
         """The session's newest calibration (under any manifest version): the one to apply; or None."""
         row = self.database.one(

@@ -7,6 +7,7 @@ one `Database`, so every write shares its transactions and its crash-safety rule
 
 from __future__ import annotations
 
+import os
 import sqlite3
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -29,35 +30,77 @@ def utc_now() -> str:
     return datetime.now(UTC).isoformat(timespec="microseconds")
 
 
+class WorkspaceError(RuntimeError):
+    """A workspace whose catalogue cannot be opened or used as it is; the message is one line naming the
+    workspace and what to do."""
+
+
+def _folder_writable(folder: Path) -> bool:
+    return os.access(folder, os.W_OK)
+
+
+def read_only_uri(path: Path) -> str:
+    """The URI a reader opens the catalogue `path` by, needing no write.
+
+    Where its folder can be written, `mode=ro`: a writer may be at work there, and SQLite's shared memory
+    (the -shm file, made beside the catalogue, and a -wal) keeps the reader consistent with it. Where the
+    folder cannot be written no writer can be at work, and `immutable=1` reads the file as it is, with no
+    lock and no -shm (which could not be made); that is only sound without a writer, which is why it is not
+    used elsewhere. A writer that died there may have left commits in a -wal that immutable would not see:
+    with its -shm beside it, `mode=ro` reads them without writing."""
+    uri = path.resolve().as_uri()
+    if _folder_writable(path.parent):
+        return f"{uri}?mode=ro"
+    wal, shm = path.with_name(f"{path.name}-wal"), path.with_name(f"{path.name}-shm")
+    if wal.is_file() and wal.stat().st_size > 0 and shm.is_file():
+        return f"{uri}?mode=ro"
+    return f"{uri}?immutable=1"
+
+
 class Database:
     """The SQLite catalogue of the workspace at `root` (WAL, foreign keys on, full sync), migrated forward on
-    open; or, with `read_only`, an existing one opened `mode=ro`, refused unless it is of this schema version.
-    `objects` is the store whose files the catalogue's object rows name."""
+    open; or, with `read_only`, an existing one opened without writing (`read_only_uri`), refused unless it
+    is of this schema version. `objects` is the store whose files the catalogue's object rows name. A
+    catalogue that cannot be opened raises `WorkspaceError`, one line."""
 
     def __init__(self, root: Path, objects: ObjectStore, *, read_only: bool = False) -> None:
         self.root = root
         self.objects = objects
         path = root / DATABASE_NAME
-        if read_only:
-            if not path.is_file():
-                raise FileNotFoundError(f"workspace {root}: no {DATABASE_NAME} (run swatchlab ingest first)")
-            self.connection = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=30.0,
-                                              isolation_level=None, check_same_thread=False)  # fmt: skip
-            self.connection.row_factory = sqlite3.Row
-            self.connection.execute("PRAGMA busy_timeout=30000")
-            if self.schema_version != SCHEMA_VERSION:
-                version = self.schema_version
+        if read_only and not path.is_file():
+            raise FileNotFoundError(f"workspace {root}: no {DATABASE_NAME} (run swatchlab ingest first)")
+        self.connection: sqlite3.Connection | None = None
+        try:
+            if read_only:
+                self._open_read_only(path)
+            else:
+                self._open_to_write(path)
+        except BaseException as error:
+            if self.connection is not None:
                 self.connection.close()
-                raise RuntimeError(
-                    f"workspace {root}: catalogue schema version {version}, this swatchlab reads "
-                    f"{SCHEMA_VERSION}; run any swatchlab command on it once (or upgrade swatchlab)"
-                )
-            return
+            if isinstance(error, sqlite3.Error):
+                raise WorkspaceError(f"workspace {root}: cannot open its catalogue {path}: {error}") from None
+            raise
+
+    def _open_to_write(self, path: Path) -> None:
+        self.uri = str(path)
         self.connection = sqlite3.connect(path, timeout=30.0, isolation_level=None)
         self.connection.row_factory = sqlite3.Row
         for pragma in ("journal_mode=WAL", "foreign_keys=ON", "busy_timeout=30000", "synchronous=FULL"):
             self.connection.execute(f"PRAGMA {pragma}")
         self._migrate()
+
+    def _open_read_only(self, path: Path) -> None:
+        self.uri = read_only_uri(path)
+        self.connection = sqlite3.connect(self.uri, uri=True, timeout=30.0, isolation_level=None,
+                                          check_same_thread=False)  # fmt: skip
+        self.connection.row_factory = sqlite3.Row
+        self.connection.execute("PRAGMA busy_timeout=30000")
+        if self.schema_version != SCHEMA_VERSION:
+            raise WorkspaceError(
+                f"workspace {self.root}: catalogue schema version {self.schema_version}, this swatchlab reads "
+                f"{SCHEMA_VERSION}; run any swatchlab command on it once (or upgrade swatchlab)"
+            )
 
     def close(self) -> None:
         self.connection.close()
@@ -70,7 +113,7 @@ class Database:
         with self.transaction():
             version = self.schema_version
             if version > SCHEMA_VERSION:
-                raise RuntimeError(
+                raise WorkspaceError(
                     f"workspace {self.root}: catalogue schema version {version} is newer than this "
                     f"swatchlab understands ({SCHEMA_VERSION}); upgrade swatchlab"
                 )

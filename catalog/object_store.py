@@ -8,6 +8,7 @@ keeps its address whatever EXR compression stored it.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import hashlib
 import json
@@ -59,12 +60,9 @@ class ObjectStore:
         The content hash runs in a thread beside the EXR write and fsync (both
         release the GIL), so storing costs about one pass over the data, not two.
         """
-        tmp = self.tmp_dir / f"{os.getpid()}-{uuid.uuid4().hex}.exr"
-        # The lock marks the temp file as in flight; the kernel drops it when the writer dies.
-        lock = os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        tmp, lock = self._locked_temporary()
         try:
             with ThreadPoolExecutor(max_workers=1) as hasher:
-                fcntl.flock(lock, fcntl.LOCK_EX)
                 digest = hasher.submit(content_sha256, channels)
                 write_exr(tmp, channels, compression=compression)
                 os.fsync(lock)
@@ -79,6 +77,23 @@ class ObjectStore:
             os.close(lock)
         return sha256, final.stat().st_size
 
+    def _locked_temporary(self) -> tuple[Path, int]:
+        """A new temp file and its descriptor, holding its lock. The lock marks it as in flight (the kernel
+        drops it when the writer dies). A sweeper may take the lock in the instant between the file's
+        creation and its writer's lock, and remove it: the writer then finds its name gone, or naming
+        another file, and makes another."""
+        while True:
+            tmp = self.tmp_dir / f"{os.getpid()}-{uuid.uuid4().hex}.exr"
+            lock = os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                mine = os.stat(tmp).st_ino == os.fstat(lock).st_ino
+            except FileNotFoundError:
+                mine = False
+            if mine:
+                return tmp, lock
+            os.close(lock)
+
     def get(self, sha256: str) -> dict[str, np.ndarray]:
         """The channels of object `sha256`."""
         path = self.path(sha256)
@@ -90,28 +105,47 @@ class ObjectStore:
         """Every object id present in the store."""
         return {p.parent.name + p.stem for p in self.root.glob("??/*.exr")}
 
-    def sweep_temporaries(self) -> list[Path]:
-        """Remove temp files whose writer died (no one holds their lock); returns what was removed.
+    def temporaries(self) -> tuple[list[Path], list[Path]]:
+        """(stale, in flight): the temp files whose writer died (no one holds their lock), and those a live
+        writer is writing. A lock, not a pid check: a killed writer can linger as a zombie whose pid still
+        answers, but its locks are gone the moment it dies."""
+        stale, in_flight = [], []
+        for tmp in sorted(self.tmp_dir.iterdir()):
+            with _lock_if_free(tmp) as free:
+                if free is not None:
+                    (stale if free else in_flight).append(tmp)
+        return stale, in_flight
 
-        A lock, not a pid check: a killed writer can linger as a zombie whose pid
-        still answers, but its locks are gone the moment it dies.
-        """
+    def sweep_temporaries(self) -> list[Path]:
+        """Remove temp files whose writer died (no one holds their lock); returns what was removed. Every
+        command that writes the workspace sweeps when it opens it (`swatchlab check` only names them)."""
         removed = []
-        for tmp in self.tmp_dir.iterdir():
-            try:
-                fd = os.open(tmp, os.O_RDONLY)
-            except FileNotFoundError:
-                continue  # renamed into place meanwhile
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                continue  # a live writer
-            else:
-                tmp.unlink(missing_ok=True)
-                removed.append(tmp)
-            finally:
-                os.close(fd)
+        for tmp in sorted(self.tmp_dir.iterdir()):
+            with _lock_if_free(tmp) as free:
+                if free:  # removed while its lock is held, so that a writer that locks it next sees it gone
+                    tmp.unlink(missing_ok=True)
+                    removed.append(tmp)
         return removed
+
+
+@contextlib.contextmanager
+def _lock_if_free(tmp: Path):
+    """True while this process holds the lock of temp file `tmp` (no writer holds it), False when a live
+    writer does, None when the file went meanwhile (renamed into place)."""
+    try:
+        fd = os.open(tmp, os.O_RDONLY)
+    except FileNotFoundError:
+        yield None
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+        else:
+            yield True
+    finally:
+        os.close(fd)
 
 
 def _fsync_dir(path: Path) -> None:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -135,6 +135,13 @@ class ComparisonRecord:
     delta_e: float
     pixels: int
     seconds: float
+    # The metrics at the scale a procedural fabric can match (`compare.texture`) and the yarn period in pixels
+    # they were computed at: None in a comparison made before them (catalogue schema 6) or where not defined
+    # (a black photograph; no frequency band above the yarn scale).
+    yarn_scale_px: float | None = field(default=None, kw_only=True)
+    yarn_scale_error: float | None = field(default=None, kw_only=True)
+    histogram_distance: float | None = field(default=None, kw_only=True)
+    spectrum_distance: float | None = field(default=None, kw_only=True)
 
     @property
     def metrics(self) -> dict[str, float]:

@@ -169,6 +169,14 @@ MIGRATIONS: tuple[str, ...] = (
     ALTER TABLE renders ADD COLUMN target_noise REAL;
     CREATE INDEX renders_by_job_key ON renders(job_key);
     """,
+    # 6 -> 7: the comparison metrics at the scale a procedural fabric can match (`compare.texture`) and the yarn
+    # period in pixels they were computed at; NULL in comparisons made before them (and where not defined).
+    """
+    ALTER TABLE comparisons ADD COLUMN yarn_scale_px REAL;
+    ALTER TABLE comparisons ADD COLUMN yarn_scale_error REAL;
+    ALTER TABLE comparisons ADD COLUMN histogram_distance REAL;
+    ALTER TABLE comparisons ADD COLUMN spectrum_distance REAL;
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)

@@ -16,6 +16,12 @@
 - CIEDE2000 of the mean colours with the textile weighting (kL = 2): both
   means from the render colour space (linear Rec.709 primaries, D65) to CIELAB
   (D65), scaled together so that the photo's mean luminance is Y = 0.5.
+
+RMSE, relative MSE, SSIM and FLIP compare pixel by pixel: right for registered
+geometry, but a procedural fabric's fibers never lie where the sample's do. The
+metrics at the scale such a fabric can match (yarn-scale error, luminance
+histogram distance, spectrum distance) are `compare.texture`'s; `compare_images`
+computes them too (the first and last need the yarn period in pixels).
 """
 
 from __future__ import annotations
@@ -45,6 +51,12 @@ class Metrics:
     flip: float
     delta_e_mean_colour: float
     pixels: int
+    # `compare.texture`'s metrics; NaN where the photo is black (nothing to normalise by), the yarn scale's two
+    # None without a yarn period (`yarn_scale_px`, one yarn period in pixels, recorded with them).
+    histogram_distance: float = math.nan
+    yarn_scale_px: float | None = None
+    yarn_scale_error: float | None = None
+    spectrum_distance: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -126,12 +138,17 @@ def delta_e_mean_colour(photo: np.ndarray, render: np.ndarray, usable: np.ndarra
     return float(colour.delta_E(lab_photo, lab_render, method="CIE 2000", textiles=True))
 
 
-def compare_images(photo: np.ndarray, render: np.ndarray, usable: np.ndarray,
-                   *, epsilon: float = RELATIVE_EPSILON) -> tuple[Metrics, np.ndarray]:  # fmt: skip
-    """(the metrics, the FLIP map) of `render` against `photo` on the `usable` pixels."""
+def compare_images(photo: np.ndarray, render: np.ndarray, usable: np.ndarray, *, epsilon: float = RELATIVE_EPSILON,
+                   yarn_scale_px: float | None = None) -> tuple[Metrics, np.ndarray]:  # fmt: skip
+    """(the metrics, the FLIP map) of `render` against `photo` on the `usable` pixels; with `yarn_scale_px` (one
+    yarn period in pixels) the yarn-scale error and the spectrum distance too (`compare.texture`)."""
+    from compare import texture
+
     photo, render = np.asarray(photo, dtype=np.float64), np.asarray(render, dtype=np.float64)
     usable = np.asarray(usable, dtype=bool)
     validate(photo, render, usable)
+    if yarn_scale_px is not None:
+        yarn_scale_px = texture.checked_scale(yarn_scale_px)
     difference = (render - photo)[usable]
     rmse = math.sqrt(float(np.mean(difference**2)))
     floor = max(epsilon * float(photo[usable].mean()) ** 2, 1e-30)
@@ -144,5 +161,19 @@ def compare_images(photo: np.ndarray, render: np.ndarray, usable: np.ndarray,
     metrics = Metrics(rmse=rmse, relative_mse=relative, relative_epsilon=epsilon, ssim=similarity,
                       ssim_exposure=exposure, flip=float(flip_error[usable].mean()),
                       delta_e_mean_colour=delta_e_mean_colour(photo, render, usable),
-                      pixels=int(usable.sum()))  # fmt: skip
+                      pixels=int(usable.sum()), **_texture_metrics(photo, render, usable, yarn_scale_px))  # fmt: skip
     return metrics, flip_error
+
+
+def _texture_metrics(photo: np.ndarray, render: np.ndarray, usable: np.ndarray, scale: float | None) -> dict:
+    """`compare.texture`'s metrics as `Metrics` fields: NaN where the photo's mean luminance is not positive (a
+    black frame: they normalise by it), the yarn scale's None without a scale."""
+    from compare import texture
+
+    lit = float(texture.luminance(photo)[usable].mean()) > 0
+    values = {"histogram_distance": texture.histogram_distance(photo, render, usable) if lit else math.nan,
+              "yarn_scale_px": scale, "yarn_scale_error": None, "spectrum_distance": None}  # fmt: skip
+    if scale is not None:
+        for name in ("yarn_scale_error", "spectrum_distance"):
+            values[name] = getattr(texture, name)(photo, render, usable, scale_px=scale) if lit else math.nan
+    return values

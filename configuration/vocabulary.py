@@ -42,6 +42,10 @@ METRICS: dict[str, Metric] = {
         Metric("ssim", "ssim", False, "structural similarity of the tone-mapped images (1: identical)"),
         Metric("flip", "flip", True, "mean HDR-FLIP: the perceived difference when flipping between the two (0: none)"),
         Metric("delta_e", "ΔE00", True, "CIEDE2000 between the mean colours of the sample region (about 1: just noticeable)"),
+        # At the scale a procedural fabric can match (`compare.texture`): where each fiber lies does not count.
+        Metric("yarn_scale_error", "yarn err", True, "relative RMS difference of the images low-passed at one yarn period: the shading across the sample, fiber placement averaged away (0: the same, 1: a black render)"),
+        Metric("histogram_distance", "lum. W1", True, "Wasserstein distance between the pixels' luminance distributions, in the photo's mean luminance: brightness and contrast wherever the pixels lie (0.1: 10% brighter)"),
+        Metric("spectrum_distance", "spectrum", True, "RMS log-ratio of the luminance contrast's amplitude spectra, half the yarn frequency to Nyquist: the weave's period and texture contrast, not their phase (ln 2 = 0.69: twice or half the contrast)"),
     )
 }  # fmt: skip
 METRIC_NAMES: tuple[str, ...] = tuple(METRICS)

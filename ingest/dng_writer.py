@@ -31,12 +31,23 @@ DEFAULT_COLOR_MATRIX = (
 
 
 @dataclass(frozen=True)
+class TagRational:
+    """A TIFF rational written exactly as given, bad values included (a zero denominator; with `signed`, an
+    SRATIONAL that may be negative): what a broken camera or tool writes, for tests of how ingest reads it."""
+
+    numerator: int
+    denominator: int
+    signed: bool = False
+
+
+@dataclass(frozen=True)
 class DngExposure:
-    """Exposure metadata written to the EXIF sub-IFD; None omits the tag."""
+    """Exposure metadata written to the EXIF sub-IFD; None omits the tag. `exposure_s` and `f_number` are
+    written as the nearest rational, or a `TagRational` as it is."""
 
     iso: int | None = 100
-    exposure_s: float | None = 0.01
-    f_number: float | None = 8.0
+    exposure_s: float | TagRational | None = 0.01
+    f_number: float | TagRational | None = 8.0
 
 
 def cfa_channel_map(pattern: str) -> np.ndarray:
@@ -71,6 +82,12 @@ class _Ifd:
     def add_rationals(self, tag: int, values, signed: bool = False) -> None:
         flat = [part for v in values for part in _rational(v, signed)]
         self.entries[tag] = (_SRATIONAL if signed else _RATIONAL, flat)
+
+    def add_exposure_value(self, tag: int, value: float | TagRational) -> None:
+        if isinstance(value, TagRational):
+            self.entries[tag] = (_SRATIONAL if value.signed else _RATIONAL, [value.numerator, value.denominator])
+        else:
+            self.add_rationals(tag, [value])
 
     def _value_bytes(self, kind: int, values: list) -> tuple[int, bytes]:
         if kind == _ASCII:
@@ -108,9 +125,9 @@ def _exif_ifd(exposure: DngExposure) -> _Ifd:
     """The EXIF sub-IFD: ExposureTime, FNumber, ISO (LibRaw reads a DNG's ISO only from here)."""
     exif = _Ifd()
     if exposure.exposure_s is not None:
-        exif.add_rationals(33434, [exposure.exposure_s])
+        exif.add_exposure_value(33434, exposure.exposure_s)
     if exposure.f_number is not None:
-        exif.add_rationals(33437, [exposure.f_number])
+        exif.add_exposure_value(33437, exposure.f_number)
     if exposure.iso is not None:
         exif.add(34855, _SHORT, [int(exposure.iso)])
     exif.add(36864, _UNDEFINED, list(b"0230"))  # ExifVersion

@@ -194,6 +194,26 @@ class _Fields:
         return value
 
 
+def _session_file(value: str, where: str, root: Path, problems: _Problems, *, what: str = "file") -> Path | None:
+    """`value` as a file of the session folder `root`, or None with the problem added: the one rule for every
+    path a manifest names (shots, spectra, geometry, grids): relative, no `..`, and inside the folder once its
+    links are resolved (a link out of it is refused too). Whether the file exists is the caller's matter."""
+    relative = Path(value)
+    if relative.is_absolute() or ".." in relative.parts:
+        problems.add(where, f"expected a path inside the session folder, got {value!r}")
+        return None
+    try:
+        folder = root.resolve()
+        resolved = (root / relative).resolve()
+    except (OSError, RuntimeError) as error:  # a link loop
+        problems.add(where, f"{what} {value!r}: cannot resolve its links ({error})")
+        return None
+    if resolved != folder and folder not in resolved.parents:
+        problems.add(where, f"expected a path inside the session folder, got {value!r}, a link to {resolved}")
+        return None
+    return root / relative
+
+
 def _read_spectrum(value, where: str, root: Path, problems: _Problems) -> Spectrum | None:
     if not isinstance(value, str):
         problems.add(where, f"expected 'D65', 'blackbody:KELVIN' or a CSV file name, got {_describe(value)}")
@@ -209,7 +229,9 @@ def _read_spectrum(value, where: str, root: Path, problems: _Problems) -> Spectr
             problems.add(where, f"expected blackbody:KELVIN with KELVIN in [1000, 25000], got {value!r}")
             return None
         return Spectrum(kind="blackbody", kelvin=kelvin)
-    path = root / value
+    path = _session_file(value, where, root, problems, what="spectrum file")
+    if path is None:
+        return None
     if not path.is_file():
         problems.add(where, f"spectrum file {value!r} not found in {root} (or use 'D65' or 'blackbody:KELVIN')")
         return None
@@ -330,8 +352,10 @@ def _read_material(name: str, table, where: str, root: Path, problems: _Problems
     geometry = fields.text("geometry")
     if not any(fields.has(key) for key in ("preset", "geometry", "density_grid")):
         problems.add(where, f"give a preset (one of {', '.join(MATERIAL_PRESETS)}), a geometry file, or a density_grid")
-    if geometry is not None and not (root / geometry).is_file():
-        problems.add(f"{where}.geometry", f"file {geometry!r} not found in {root}")
+    if geometry is not None:
+        path = _session_file(geometry, f"{where}.geometry", root, problems)
+        if path is not None and not path.is_file():
+            problems.add(f"{where}.geometry", f"file {geometry!r} not found in {root}")
     density, orientation, radius = _read_scan(fields, where, root, problems)
     if geometry is not None and density is not None:
         problems.add(where, "give a geometry file or a density_grid, not both (traced fibers or a scan)")
@@ -370,9 +394,12 @@ def _read_scan(fields: _Fields, where: str, root: Path, problems: _Problems):
     for key, file in (("density_grid", density), ("orientation_grid", orientation)):
         if file is None:
             continue
-        if Path(file).suffix not in _GRID_SUFFIXES:
+        path = _session_file(file, f"{where}.{key}", root, problems)
+        if path is None:
+            continue
+        if path.suffix not in _GRID_SUFFIXES:
             problems.add(f"{where}.{key}", f"{file!r}: expected a Mitsuba .vol grid or a .npz of NumPy arrays")
-        elif not (root / file).is_file():
+        elif not path.is_file():
             problems.add(f"{where}.{key}", f"file {file!r} not found in {root}")
     if density.endswith(".vol") and orientation is None:
         problems.add(f"{where}.orientation_grid", "missing (required with a .vol density_grid: a 3-channel .vol)")
@@ -410,8 +437,7 @@ def _check_shot_fields(fields: _Fields, where: str, role, material, split, file,
         if file in seen_files:
             problems.add(f"{where}.file", f"{file!r} is already shots[{seen_files[file]}]")
         seen_files[file] = index
-        if Path(file).is_absolute() or ".." in Path(file).parts:
-            problems.add(f"{where}.file", f"expected a path inside the session folder, got {file!r}")
+        _session_file(file, f"{where}.file", defaults.root, problems)
     if role == "sample":
         if material is None and not fields.has("material"):
             problems.add(f"{where}.material", "missing (required for a sample shot)")
@@ -485,6 +511,8 @@ def load_session(session_dir: str | Path) -> CaptureSession:
     if not root.is_dir():
         raise ManifestError(manifest_path, [f"session folder {root} does not exist"])
     try:
+        if manifest_path.exists() and not manifest_path.is_file():
+            raise ManifestError(manifest_path, ["not a regular file: session.toml must be a file"])
         raw_bytes = manifest_path.read_bytes()
     except FileNotFoundError:
         raise ManifestError(manifest_path, ["not found: a session folder needs a session.toml"]) from None

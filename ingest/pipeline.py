@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from catalog import ImageRecord, ObjectStore, Workspace
-from ingest.exposure import exposure_scale, resolve_exposure
+from ingest.exposure import checked_exposure, exposure_scale
 from ingest.manifest import CaptureSession, Exposure, ExposureOverride, Shot
-from ingest.raw_decode import CLIP_FRACTION, LinearImage, RawDecodeError, RawFile
+from ingest.raw_decode import CLIP_FRACTION, LinearImage, RawDecodeError, RawFile, read_regular_file
 
 RECIPE_VERSION = 1
 _DARK_MATCH_TOLERANCE = 0.01
@@ -81,6 +81,7 @@ class ShotResult:
     dark: DarkFrame | None = None
     seconds: float = 0.0
     error: str | None = None
+    warnings: tuple[str, ...] = ()  # what about its exposure looks wrong, though it was used
 
 
 @dataclass
@@ -96,6 +97,7 @@ class ShotOutcome:
     changed: bool = False
     dark: str | None = None
     error: str | None = None
+    warning: str | None = None  # e.g. an implausible exposure that was used; the table's note shows it
 
 
 @dataclass
@@ -130,16 +132,17 @@ def decode_shot(task: ShotTask) -> tuple[ShotResult, LinearImage | None]:
     """Read, identify and decode one shot; the image is None when it failed or is already catalogued."""
     started = time.perf_counter()
     try:
-        with open(task.path, "rb") as handle:
-            data = handle.read()
+        data = read_regular_file(task.path)  # a FIFO or a device is refused before it is opened for reading
     except FileNotFoundError:
         return ShotResult(task.index, error=f"not found in {Path(task.path).parent}"), None
     except OSError as error:
         return ShotResult(task.index, error=f"cannot read: {error.strerror or error}"), None
+    except RawDecodeError as error:
+        return ShotResult(task.index, error=str(error)), None
     raw_sha256 = hashlib.sha256(data).hexdigest()
     try:
         with RawFile(data, task.file) as raw:
-            exposure = resolve_exposure(raw.exposure, task.override)
+            exposure, warnings = checked_exposure(raw.exposure, task.override)
             dark = _match_dark(exposure, task.darks)
             recipe = {
                 "version": RECIPE_VERSION,
@@ -159,6 +162,7 @@ def decode_shot(task: ShotTask) -> tuple[ShotResult, LinearImage | None]:
                 scale=scale,
                 dark=dark,
                 already_known=(raw_sha256, recipe_key(recipe)) in task.known,
+                warnings=warnings,
             )
             if result.already_known:
                 return result, None
@@ -397,5 +401,6 @@ def _record(
         clipped_fraction=mine.clipped_fraction,
         changed=previous_raw is not None and previous_raw != result.raw_sha256,
         dark=result.dark.file if result.dark else None,
+        warning="; ".join(result.warnings) or None,
     )
     return outcome, mine.id

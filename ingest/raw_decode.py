@@ -10,11 +10,15 @@ describes the sensor.
 from __future__ import annotations
 
 import io
+import math
 import os
+import stat
 from dataclasses import dataclass
 
 import numpy as np
 import rawpy
+
+from ingest.exif import exposure_tags
 
 DEMOSAIC_MODES = ("half", "full")
 CLIP_FRACTION = 0.98
@@ -28,11 +32,14 @@ class RawDecodeError(ValueError):
 
 @dataclass(frozen=True)
 class RawExposure:
-    """Exposure metadata as LibRaw read it; None where the file does not say."""
+    """Exposure metadata as LibRaw read it; None where the file does not say, or says something unusable:
+    `invalid` then holds (field, what the file says), e.g. ("exposure_s", "ExposureTime 1/0 has a zero
+    denominator")."""
 
     iso: float | None
     exposure_s: float | None
     f_number: float | None
+    invalid: tuple[tuple[str, str], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -70,6 +77,54 @@ def _describe_libraw_error(error: Exception) -> str:
     return f"LibRaw could not decode it ({type(error).__name__}: {error})"
 
 
+_FILE_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
+               (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))  # fmt: skip
+
+
+def _not_regular(mode: int) -> RawDecodeError:
+    kind = next((name for test, name in _FILE_KINDS if test(mode)), "not a plain file")
+    return RawDecodeError(f"not a regular file ({kind}); name a raw file")
+
+
+def read_regular_file(path: str | os.PathLike) -> bytes:
+    """The bytes of the regular file at `path` (links followed). Anything else is refused before it is read
+    (RawDecodeError): reading a FIFO would wait for a writer forever, a device would never end. Opened
+    non-blocking, so that a FIFO put there after the check cannot block the open either."""
+    mode = os.stat(path).st_mode
+    if not stat.S_ISREG(mode):
+        raise _not_regular(mode)
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    with os.fdopen(fd, "rb") as handle:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise _not_regular(mode)
+        return handle.read()
+
+
+# The exposure tags, as LibRaw's `other` names them, and the EXIF tags they come from.
+_EXPOSURE_FIELDS = (("iso", "iso_speed", "ISO"), ("exposure_s", "shutter_speed", "ExposureTime"),
+                    ("f_number", "aperture", "FNumber"))  # fmt: skip
+
+
+def read_exposure(other, tags: dict) -> RawExposure:
+    """The exposure from LibRaw's reading (`other`), each value checked against the tag as the file writes it
+    (`exif.exposure_tags`): LibRaw reads a zero denominator as 1 (1/0 s becomes 1 s) and passes a negative
+    SRATIONAL on. A 0 is "not given", as LibRaw has it."""
+    values, invalid = {}, []
+    for key, attribute, tag_name in _EXPOSURE_FIELDS:
+        value = float(getattr(other, attribute))
+        tag = tags.get(tag_name)
+        if tag is not None and tag.value != 0 and not tag.usable:
+            problem = "has a zero denominator" if tag.value is None else "is not > 0"
+            invalid.append((key, f"{tag.name} {tag.text} {problem}"))
+            value = 0.0
+        elif not (math.isfinite(value) and value >= 0):
+            invalid.append((key, f"{tag_name} {value:g} (as LibRaw reads it) is not > 0"))
+            value = 0.0
+        values[key] = value or None
+    return RawExposure(**values, invalid=tuple(invalid))
+
+
 class RawFile:
     """An opened raw file: its exposure metadata, CFA layout and levels; `decode` makes the linear image."""
 
@@ -84,21 +139,20 @@ class RawFile:
             raise RawDecodeError(_describe_libraw_error(error)) from None
         if self._raw.num_colors != 3 or self._raw.raw_pattern is None:
             raise RawDecodeError("not a 3-colour CFA raw (monochrome, linear DNG or Foveon files are not supported)")
-        other = self._raw.other
-        self.exposure = RawExposure(
-            iso=float(other.iso_speed) or None,
-            exposure_s=float(other.shutter_speed) or None,
-            f_number=float(other.aperture) or None,
-        )
+        self.exposure = read_exposure(self._raw.other, exposure_tags(data))
         self.black_levels = np.array(self._raw.black_level_per_channel, dtype=np.float32)
         self.white_level = float(self._raw.white_level)
+        if self.white_level <= float(self.black_levels.max()):
+            self._raw.close()
+            black = ", ".join(f"{b:g}" for b in self.black_levels)
+            raise RawDecodeError(f"white level {self.white_level:g} is at or below its black level (per channel: "
+                                 f"{black}): the file's levels leave no signal range")  # fmt: skip
         self._saturated: np.ndarray | None = None  # set once a dark frame has changed the mosaic
 
     @classmethod
     def open(cls, path: str | os.PathLike) -> RawFile:
         try:
-            with open(path, "rb") as handle:
-                data = handle.read()
+            data = read_regular_file(path)
         except OSError as error:
             raise RawDecodeError(f"cannot read: {error.strerror or error}") from None
         return cls(data, os.fspath(path))

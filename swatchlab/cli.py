@@ -13,6 +13,7 @@ import argparse
 import json
 import math
 import os
+import sqlite3
 import sys
 import time
 from collections.abc import Callable
@@ -22,6 +23,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from catalog import Workspace, default_workspace_path
+from catalog.database import WorkspaceError
 from catalog.exr_io import COMPRESSIONS
 from fit.settings import FitSettings
 from ingest import IngestSettings
@@ -54,8 +56,35 @@ def _table(rows: list[list[str]], header: list[str]) -> str:
     return "\n".join(lines)
 
 
-def _open_workspace(args) -> Workspace:
-    return Workspace(args.workspace if args.workspace is not None else default_workspace_path())
+class WorkspaceUnusable(Exception):
+    """The workspace a command names cannot be opened; the message is one line (`main` prints it, exit 1)."""
+
+
+def _workspace_root(args) -> Path:
+    return args.workspace if args.workspace is not None else default_workspace_path()
+
+
+def _open_workspace(args, *, sweep: bool = True) -> Workspace:
+    """The workspace --workspace names, opened to write (made when missing), the temp files of writers that
+    died swept first unless `sweep` is False (`check`, which names them instead). One that cannot be opened
+    (a file, a folder this user cannot write, a catalogue of a newer schema or not SQLite):
+    `WorkspaceUnusable`, one line."""
+    root = _workspace_root(args)
+    workspace = None
+    try:
+        workspace = Workspace(root)
+        if sweep:
+            workspace.objects.sweep_temporaries()
+    except WorkspaceError as error:
+        raise WorkspaceUnusable(str(error)) from None
+    except OSError as error:
+        if workspace is not None:
+            workspace.close()
+        if isinstance(error, FileExistsError) or (root.exists() and not root.is_dir()):
+            raise WorkspaceUnusable(f"workspace {root} is a file, not a folder; name a folder with --workspace") from None  # fmt: skip
+        raise WorkspaceUnusable(f"workspace {root}: cannot create or open it ({error.strerror or error}: "
+                                f"{error.filename or root}); name a folder you can write with --workspace") from None  # fmt: skip
+    return workspace
 
 
 def _print_ingest(report) -> None:
@@ -66,6 +95,8 @@ def _print_ingest(report) -> None:
             note = "file changed since the last ingest: new image version"
         if outcome.dark:
             note = (note + "; " if note else "") + f"dark {outcome.dark} subtracted"
+        if outcome.warning:
+            note = (note + "; " if note else "") + f"warning: {outcome.warning}"
         rows.append(
             [
                 outcome.file,
@@ -170,23 +201,36 @@ def _calibrate_stage(workspace: Workspace, session: str, settings: CalibrateSett
         print(f"calibrate: {error}; nothing was stored", file=sys.stderr)
         return EXIT_SOME_FAILED, None
     if not as_json:
-        rows = [
-            [str(p["index"]), p["name"], "" if p["delta_e"] is None else f"{p['delta_e']:.2f}",
-             "" if p["delta_e_before"] is None else f"{p['delta_e_before']:.2f}", p["reason"] or ""]
-            for p in report["patches"]
-        ]  # fmt: skip
-        print(_table(rows, ["#", "patch", "ΔE00", "before", "excluded because"]))
-        stats = report["delta_e"]
-        print(f"\n{report['shot']}: ΔE00 mean {stats['mean']:.2f}, median {stats['median']:.2f}, p90 {stats['p90']:.2f},"
-              f" max {stats['max']:.2f} (before: mean {report['delta_e_before']['mean']:.2f}): {report['verdict']}")  # fmt: skip
-        print(f"white residual {report['white_residual']:.2e}; matrix (render = M @ camera):")
-        for matrix_row in report["matrix"]:
-            print("  " + "  ".join(f"{v: .5f}" for v in matrix_row))
-        if report["anchor_warning"]:
-            print(f"warning: {report['anchor_warning']}", file=sys.stderr)
-        if report.get("report_png"):
-            print(f"report: {report['report_png']}")
+        _print_calibration(report)
     return EXIT_OK, report
+
+
+def _print_calibration(report: dict) -> None:
+    """The patch table, the summary lines (ΔE00 and verdict, the objective and white residual, the matrix, the
+    unconstrained 3x3 and the constraint's cost), the warnings on stderr, the report PNG's path."""
+    rows = [
+        [str(p["index"]), p["name"], "" if p["delta_e"] is None else f"{p['delta_e']:.2f}",
+         "" if p["delta_e_before"] is None else f"{p['delta_e_before']:.2f}", p["reason"] or ""]
+        for p in report["patches"]
+    ]  # fmt: skip
+    print(_table(rows, ["#", "patch", "ΔE00", "before", "excluded because"]))
+    stats, free, cost = report["delta_e"], report["unconstrained"], report["constraint_cost"]
+    verdict = report["verdict"]
+    if report["constraint_warning"]:
+        verdict += f", and the white constraint costs {cost:.2f} mean ΔE00 (see the warning)"
+    print(f"\n{report['shot']}: ΔE00 mean {stats['mean']:.2f}, median {stats['median']:.2f}, p90 {stats['p90']:.2f},"
+          f" max {stats['max']:.2f} (before: mean {report['delta_e_before']['mean']:.2f}): {verdict}")  # fmt: skip
+    print(f"objective {report['objective']}, white exact on {report['anchor_name']} (residual"
+          f" {report['white_residual']:.1e}); matrix (render = M @ camera):")  # fmt: skip
+    for matrix_row in report["matrix"]:
+        print("  " + "  ".join(f"{v: .5f}" for v in matrix_row))
+    print(f"unconstrained ΔE00-optimal 3x3: mean {free['delta_e']['mean']:.2f}, {report['anchor_name']} ΔE00"
+          f" {free['white_delta_e']:.2f}; the white constraint costs {cost:.2f} mean ΔE00")  # fmt: skip
+    for warning in (report["anchor_warning"], report["constraint_warning"]):
+        if warning:
+            print(f"warning: {warning}", file=sys.stderr)
+    if report.get("report_png"):
+        print(f"report: {report['report_png']}")
 
 
 def _fit_stage(workspace: Workspace, session: str, material: str, settings: FitSettings, uncalibrated: bool,
@@ -256,17 +300,21 @@ def _compare_stage(workspace: Workspace, session: str, settings: CompareSettings
     for r in failed:
         print(f"compare: {r['file']} ({r['model']}) failed: {r['error']}", file=sys.stderr)
     if not as_json:
+        from configuration.vocabulary import METRICS
 
         def number(value, digits=4):
             return "" if value is None else f"{value:.{digits}g}"
 
-        rows = [[r["file"], r["model"], r["split"], r["status"], number(r["rmse"]), number(r["relative_mse"]),
-                 number(r["ssim"]), number(r["flip"]), number(r["delta_e"], 3)] for r in report["comparisons"]]  # fmt: skip
-        print(_table(rows, ["shot", "model", "split", "status", "rmse", "rel. mse", "ssim", "flip", "ΔE00"]))
+        def metrics(row) -> list[str]:  # every metric of the vocabulary, in its order, ΔE00 to 3 digits
+            return [number(row[name], 3 if name == "delta_e" else 4) for name in METRICS]
+
+        labels = [metric.label for metric in METRICS.values()]
+        rows = [[r["file"], r["model"], r["split"], r["status"], number(r["yarn_scale_px"], 3), *metrics(r)]
+                for r in report["comparisons"]]  # fmt: skip
+        print(_table(rows, ["shot", "model", "split", "status", "yarn px", *labels]))
         print()
-        rows = [[a["material"], a["model"], a["split"], str(a["shots"]), number(a["rmse"]), number(a["relative_mse"]),
-                 number(a["ssim"]), number(a["flip"]), number(a["delta_e"], 3)] for a in report["aggregates"]]  # fmt: skip
-        print(_table(rows, ["material", "model", "split", "shots", "rmse", "rel. mse", "ssim", "flip", "ΔE00"]))
+        rows = [[a["material"], a["model"], a["split"], str(a["shots"]), *metrics(a)] for a in report["aggregates"]]
+        print(_table(rows, ["material", "model", "split", "shots", *labels]))
     return (EXIT_SOME_FAILED if failed else EXIT_OK), {**report, "executor": executor.name}
 
 
@@ -287,7 +335,8 @@ def _fit_settings(args) -> FitSettings:
 
 
 def _calibrate_settings(args) -> CalibrateSettings:
-    return CalibrateSettings(shot=args.shot, spp=args.calibration_spp, report=args.report)
+    return CalibrateSettings(shot=args.shot, spp=args.calibration_spp, objective=args.objective, report=args.report,
+                             write_report=not args.no_report)  # fmt: skip
 
 
 def _compare_settings(args) -> CompareSettings:
@@ -365,7 +414,8 @@ def cmd_serve(args) -> int:
 @dataclass(frozen=True)
 class DemoSettings:
     """The demo's settings of each stage: the command line's ingest and render options, a 32 spp
-    calibration with its report, a small fit of `fit_material` (None: no fit), a plain comparison."""
+    calibration with its report (`--report`, else in the workspace's reports/), a small fit of
+    `fit_material` (None: no fit), a plain comparison."""
 
     ingest: IngestSettings
     calibrate: CalibrateSettings
@@ -375,11 +425,10 @@ class DemoSettings:
     compare: CompareSettings
 
     @classmethod
-    def from_args(cls, args, workspace_root: Path) -> DemoSettings:
-        report = args.report if args.report is not None else workspace_root / "demo-calibration.png"
+    def from_args(cls, args) -> DemoSettings:
         return cls(
             ingest=_ingest_settings(args),
-            calibrate=CalibrateSettings(spp=32, report=report),
+            calibrate=CalibrateSettings(spp=32, report=args.report),
             fit_material=None if args.fit_material == "none" else args.fit_material,
             fit=FitSettings(iterations=args.fit_iterations, spp=8, max_width=48, quality=args.quality, seed=args.seed),
             render=_render_settings(args),
@@ -395,7 +444,7 @@ def cmd_demo(args) -> int:
     where = sys.stderr if args.json else sys.stdout  # with --json, stdout carries the report alone
     with _open_workspace(args) as workspace:
         try:
-            demo = DemoSettings.from_args(args, workspace.root)
+            demo = DemoSettings.from_args(args)
         except ValueError as error:
             print(f"demo: {error}; nothing was done", file=sys.stderr)
             return EXIT_SOME_FAILED
@@ -435,16 +484,24 @@ def cmd_demo(args) -> int:
     return status
 
 
+# What `check` prints for each list of its report, in this order.
+_CHECK_LABELS = (("integrity", "integrity"), ("foreign_keys", "foreign key"), ("missing", "missing"),
+                 ("orphaned", "orphaned"), ("corrupt", "corrupt"), ("temporaries", "stale temporary"),
+                 ("in_flight", "in flight"))  # fmt: skip
+
+
 def cmd_check(args) -> int:
-    with _open_workspace(args) as workspace:
+    """The workspace's checks (`Workspace.verify`); it sweeps nothing: stale temp files are named, and the
+    next command that writes sweeps them."""
+    with _open_workspace(args, sweep=False) as workspace:
         report = workspace.verify(rehash=args.rehash)
     if args.json:
         print(json.dumps({**report.__dict__, "ok": report.ok}, indent=2))
     else:
         print(f"{report.objects_checked} objects checked")
-        for label in ("missing", "orphaned", "corrupt", "temporaries"):
-            for item in getattr(report, label):
-                print(f"{label}: {item}")
+        for key, label in _CHECK_LABELS:
+            for item in getattr(report, key):
+                print(f"{label}: {item}" + (" (its writer is at work; no fault)" if key == "in_flight" else ""))
         print("workspace is consistent" if report.ok else "workspace has problems")
     return EXIT_OK if report.ok else EXIT_SOME_FAILED
 
@@ -566,16 +623,26 @@ def _add_demo(commands, common: list) -> None:
                       help="the gallery's address (default 127.0.0.1: this machine only)")  # fmt: skip
     demo.add_argument("--port", type=int, default=8000, help="the gallery's port (default 8000)")
     demo.add_argument("--report", type=Path, default=None,
-                      help="calibration report PNG (default: WORKSPACE/demo-calibration.png)")  # fmt: skip
+                      help="calibration report PNG (default: WORKSPACE/reports/calibration-demo-ID.png)")  # fmt: skip
 
 
 def _add_calibrate(commands, common: list) -> None:
+    from calib.constrained_solve import OBJECTIVES
+
     default = CalibrateSettings()
     calibrate = commands.add_parser("calibrate", parents=common,
                                     help="solve the colour matrix of a session's chart shot, with a ΔE report")  # fmt: skip
     calibrate.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
     calibrate.add_argument("--shot", default=default.shot, help="the chart shot's file (default: the session's first)")
-    calibrate.add_argument("--report", type=Path, default=default.report, help="write the report as a PNG here")
+    calibrate.add_argument("--objective", choices=OBJECTIVES, default=default.objective,
+                           help="what the white-exact matrix minimises over the other patches: ciede2000, their mean"
+                                " ΔE00, or lsq, their squared error in linear RGB (default"
+                                f" {default.objective})")  # fmt: skip
+    report = calibrate.add_mutually_exclusive_group()
+    report.add_argument("--report", type=Path, default=default.report, metavar="FILE.png",
+                        help="write the report PNG here (default: WORKSPACE/reports/calibration-SESSION-ID.png)")
+    report.add_argument("--no-report", action="store_true", default=not default.write_report,
+                        help="write no report PNG")  # fmt: skip
     calibrate.add_argument("--spp", dest="calibration_spp", type=_positive_int, default=default.spp,
                            help=f"samples per pixel of the rendered reference chart (default {default.spp})")  # fmt: skip
     calibrate.add_argument("--json", action="store_true", help="print one JSON object instead of the report")
@@ -659,6 +726,16 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.handler(args)
+    except WorkspaceUnusable as error:
+        print(f"{args.command}: {error}", file=sys.stderr)
+        return EXIT_SOME_FAILED
+    except sqlite3.DatabaseError as error:
+        if type(error) is not sqlite3.DatabaseError:  # locked, a constraint, a bug: not a damaged file
+            raise
+        root = _workspace_root(args)
+        print(f"{args.command}: the catalogue of workspace {root} is damaged ({error}); swatchlab check"
+              f" --workspace {root} says where", file=sys.stderr)  # fmt: skip
+        return EXIT_SOME_FAILED
     except KeyboardInterrupt:
         print("interrupted: what was catalogued is whole; run the command again to finish", file=sys.stderr)
         return 130

@@ -33,5 +33,11 @@ def install_runner(client, runner: Callable) -> str:
 
 
 def run_installed(name: str, job):
-    """What a Dask task runs: this worker's copy of the runner registered as `name`, on `job`."""
-    return get_worker().plugins[name].runner(job)
+    """What a Dask task runs: this worker's copy of the runner registered as `name`, on `job`. A
+    `JobInputError` is returned as its `JobFailed`, not raised: Dask would retry a raised one."""
+    from swatchlab.executors import JobInputError, input_failure
+
+    try:
+        return get_worker().plugins[name].runner(job)
+    except JobInputError as error:
+        return input_failure(error)

@@ -4,7 +4,10 @@ Every executor runs a pure function over a list of jobs and yields
 `(index, result)` as each finishes, in any order, to the caller (the
 coordinator, which alone writes the catalogue). A job that raises, or whose
 worker dies, is tried again up to `retries` more times; after that it yields a
-`JobFailed` with the last error, and the other jobs go on.
+`JobFailed` with the last error, and the other jobs go on. A job that raises
+`JobInputError` says its input is at fault (it would fail the same way every
+time): every executor reports it at once, a `JobFailed` of one attempt, its
+message without the class name.
 
 - `InProcess`: one after another here (the default; nothing to set up).
 - `LocalPool(n)`: n spawned worker processes (fork is unsafe with Dr.Jit's
@@ -48,8 +51,20 @@ class JobFailed:
     attempts: int
 
 
+class JobInputError(ValueError):
+    """Raised by a job whose input is at fault (an image with no usable pixel, a configuration a model
+    cannot render): deterministic, so no executor tries it again. The message is one line, for the user."""
+
+
 def _one_line(error: BaseException) -> str:
+    if isinstance(error, JobInputError):
+        return str(error).strip().splitlines()[-1] if str(error).strip() else "its input is at fault"
     return "".join(traceback.format_exception_only(type(error), error)).strip().splitlines()[-1]
+
+
+def input_failure(error: JobInputError) -> JobFailed:
+    """What every executor reports for a `JobInputError`: at once, after its one attempt."""
+    return JobFailed(_one_line(error), 1)
 
 
 class InProcess:
@@ -61,6 +76,8 @@ class InProcess:
             for attempt in range(1, retries + 2):
                 try:
                     result = fn(job)
+                except JobInputError as error:
+                    result = input_failure(error)
                 except Exception as error:
                     if attempt > retries:
                         result = JobFailed(_one_line(error), attempt)
@@ -132,6 +149,9 @@ class LocalPool:
                         result = future.result()
                     except BrokenProcessPool:
                         broken, result = True, JobFailed("its worker process died", attempts[index])
+                    except JobInputError as error:
+                        yield index, input_failure(error)
+                        continue
                     except Exception as error:
                         result = JobFailed(_one_line(error), attempts[index])
                     if isinstance(result, JobFailed) and attempts[index] <= retries:
@@ -186,7 +206,7 @@ class DaskCluster:
         for future in as_completed(futures):
             index = futures[future]
             try:
-                yield index, future.result()
+                yield index, future.result()  # a JobInputError comes back as its JobFailed (`run_installed`)
             except Exception as error:
                 yield index, JobFailed(_one_line(error), retries + 1)
             future.release()

@@ -26,6 +26,7 @@ from pathlib import Path
 from configuration import Configuration, parameters_as_lists
 from render_backend.scene_cache import SceneCache
 from render_backend.settings import RenderSettings
+from swatchlab.executors import JobInputError
 
 
 @dataclass(frozen=True)
@@ -106,11 +107,15 @@ def _fabric_identity(fabric) -> dict:
 
 def run_render_job(job: RenderJob, scenes: SceneCache | None = None):
     """Render one job (a `RenderResult` without its halves, which only a fit needs); pure up to `scenes`,
-    the caller's scene cache, which changes no pixel."""
+    the caller's scene cache, which changes no pixel. What `render` refuses in its input (ValueError: no
+    sample placement, a model that cannot render the fabric, an empty voxel grid) is a `JobInputError`."""
     from render_backend.render import render
 
-    result = render(job.configuration, job.model, job.parameters, job.settings, resolution=tuple(job.resolution),
-                    fabric=job.fabric, scenes=scenes)  # fmt: skip
+    try:
+        result = render(job.configuration, job.model, job.parameters, job.settings, resolution=tuple(job.resolution),
+                        fabric=job.fabric, scenes=scenes)  # fmt: skip
+    except ValueError as error:
+        raise JobInputError(f"shot {job.label or '?'} ({job.model}): {error}") from None
     return replace(result, halves=None)
 
 
@@ -154,8 +159,9 @@ class RenderRunner:
 class CompareJob:
     """One render against its photograph, by reference: the workspace's object store (a worker reads it;
     past one machine, on a shared file system), the photograph's image and clipped-mask objects, the
-    render's object, the colour matrix (None: uncalibrated), the shot's configuration, and whether to
-    align first. The coordinator stores what comes back."""
+    render's object, the colour matrix (None: uncalibrated), the shot's configuration, whether to align
+    first, and one yarn period in pixels (`yarn_scale_px`: the scale of `compare.texture`'s metrics; None:
+    without them). The coordinator stores what comes back."""
 
     objects: str
     photo: str
@@ -164,6 +170,7 @@ class CompareJob:
     matrix: tuple | None
     configuration: Configuration
     align: bool = False
+    yarn_scale_px: float | None = None
     label: str = field(default="", compare=False)
 
 
@@ -176,8 +183,25 @@ class CompareJobResult:
     seconds: float
 
 
+def _black_photograph(photo, usable) -> str | None:
+    """Why the photograph is black on its usable pixels, or None: its mean is not above zero by more than
+    three standard errors (a frame of noise around black, or all zeros). A relative error against it is
+    the render over nothing (a relative MSE of 1e9 and more), so the comparison is refused."""
+    import numpy as np
+
+    if not usable.any():
+        return None  # `compare_images` says "no usable pixel"
+    values = photo[usable]
+    mean, spread = float(values.mean()), float(values.std())
+    if mean > max(3.0 * spread / np.sqrt(values.size), 1e-12):
+        return None
+    return (f"the photograph is black on its {int(usable.sum())} usable pixels (mean {mean:.3g} in linear units,"
+            " not above its noise): a relative error against it means nothing; check the shot's light and exposure")  # fmt: skip
+
+
 def run_compare_job(job: CompareJob) -> CompareJobResult:
-    """Compare one render with its calibrated photograph: metrics, the shift applied, the error images."""
+    """Compare one render with its calibrated photograph: metrics, the shift applied, the error images. What
+    cannot be compared (sizes that differ, no usable pixel, a black photograph) is a `JobInputError`."""
     import time
     from dataclasses import asdict
 
@@ -185,7 +209,7 @@ def run_compare_job(job: CompareJob) -> CompareJobResult:
 
     from calib.photograph import calibrated_photograph
     from catalog.object_store import ObjectStore
-    from compare import compare_images, error_images, phase_correlation_shift, shifted
+    from compare import MetricInputError, compare_images, error_images, phase_correlation_shift, shifted
 
     started = time.perf_counter()
     store = ObjectStore(job.objects, create=False)
@@ -193,12 +217,18 @@ def run_compare_job(job: CompareJob) -> CompareJobResult:
     photo, usable = calibrated_photograph(store.get(job.photo)["RGB"], clipped, job.matrix, job.configuration)
     rendered = store.get(job.render)["RGB"].astype(np.float64)
     if rendered.shape != photo.shape:
-        raise ValueError(f"shot {job.label}: render {rendered.shape[1]}x{rendered.shape[0]} and photograph "
-                         f"{photo.shape[1]}x{photo.shape[0]} differ; render it again")  # fmt: skip
+        raise JobInputError(f"shot {job.label}: render {rendered.shape[1]}x{rendered.shape[0]} and photograph "
+                            f"{photo.shape[1]}x{photo.shape[0]} differ; render it again")  # fmt: skip
+    black = _black_photograph(photo, usable)
+    if black is not None:
+        raise JobInputError(f"shot {job.label}: {black}")
     shift = phase_correlation_shift(photo, rendered) if job.align else (0.0, 0.0)
     if job.align:
         rendered = shifted(rendered, shift)
-    metrics, flip_error = compare_images(photo, rendered, usable)
+    try:
+        metrics, flip_error = compare_images(photo, rendered, usable, yarn_scale_px=job.yarn_scale_px)
+    except MetricInputError as error:
+        raise JobInputError(f"shot {job.label}: {error}") from None
     maps = error_images(photo, rendered, usable, flip_error, epsilon=metrics.relative_epsilon)
     return CompareJobResult(asdict(metrics), (float(shift[0]), float(shift[1])),
                             np.ascontiguousarray(photo, dtype=np.float32), maps, time.perf_counter() - started)  # fmt: skip

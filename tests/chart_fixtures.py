@@ -52,3 +52,10 @@ def chart_scene(height: int, width: int) -> np.ndarray:
             yb, xb = int(y0 + (row + 1) * pitch - gap), int(x0 + (col + 1) * pitch - gap)
             scene[ya:yb, xa:xb] = colours[row, col]
     return scene
+
+
+def tone_curved(linear: np.ndarray, white: float = 0.8) -> np.ndarray:
+    """Linear camera values through sRGB's tone curve, the brightest value at `white` first: what a camera
+    JPEG stores instead of the raw file's linear values."""
+    v = np.clip(white * linear / np.max(linear), 0.0, 1.0)
+    return np.where(v <= 0.0031308, 12.92 * v, 1.055 * v ** (1 / 2.4) - 0.055)

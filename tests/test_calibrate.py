@@ -3,9 +3,11 @@
 import json
 import math
 import sqlite3
+from pathlib import Path
 
 import numpy as np
 import pytest
+from chart_fixtures import tone_curved
 from conftest import SessionFolder, base_manifest, run_cli
 
 from configuration import Camera, ChartPlacement, Configuration, Light, Spectrum
@@ -37,6 +39,11 @@ def chart_session(tmp_path_factory):
                                     electrons_per_dn=4.0, rng=np.random.default_rng(index))  # fmt: skip
         write_dng(root / file, mosaic)
         folder.manifest["shots"].append({"file": file, "role": "chart"})
+    # A camera JPEG's tone curve on the same chart (white at 0.8 of the range before the curve).
+    jpeg = mosaic_from_linear(tone_curved(photo), gain=16383 - 512, read_noise_dn=1.5, shot_noise=True,
+                              electrons_per_dn=4.0, rng=np.random.default_rng(9))  # fmt: skip
+    write_dng(root / "jpeg.dng", jpeg)
+    folder.manifest["shots"].append({"file": "jpeg.dng", "role": "chart"})
     no_chart = weave_scene(RESOLUTION[1], RESOLUTION[0], (0.5, 0.4, 0.3), 0.0)
     write_dng(root / "nochart.dng", mosaic_from_linear(no_chart, gain=0.5 * (16383 - 512)))
     folder.manifest["shots"].append({"file": "nochart.dng", "role": "chart"})
@@ -61,24 +68,95 @@ def test_nominal_chart_white_exact_and_small_delta_e(chart_session, tmp_path):
     report_png = tmp_path / "report.png"
     code, report, stderr = calibrate(chart_session, "nominal.dng", "--report", str(report_png))
     assert code == 0, stderr
-    assert set(report) >= {"shot", "matrix", "anchor_index", "white_residual", "delta_e", "patches", "verdict"}
-    assert report["anchor_index"] == 18 and report["anchor_warning"] is None
+    assert set(report) >= {"shot", "matrix", "objective", "anchor_index", "anchor_name", "white_residual", "delta_e",
+                           "unconstrained", "constraint_cost", "constraint_warning", "patches", "verdict", "detection",
+                           "quads", "image_size", "reference", "report_png"}  # fmt: skip
+    assert report["objective"] == "ciede2000"  # the default
+    assert report["anchor_index"] == 18 and report["anchor_name"] == "white 9.5" and report["anchor_warning"] is None
     assert report["white_residual"] <= 1e-9
     assert report["delta_e"]["mean"] <= 1.5 and report["verdict"] in ("very good", "good")
     assert report["delta_e_before"]["mean"] > 3 * report["delta_e"]["mean"]  # the matrix does the work
+    # Linear raw data: the white constraint costs little beside the unconstrained ΔE00-optimal 3x3.
+    free = report["unconstrained"]
+    assert free["objective"] == "ciede2000" and np.array(free["matrix"]).shape == (3, 3)
+    assert report["constraint_cost"] == pytest.approx(report["delta_e"]["mean"] - free["delta_e"]["mean"])
+    assert 0 <= report["constraint_cost"] < 0.5 and report["constraint_warning"] is None
+    assert free["white_delta_e"] > 0
     assert [p["index"] for p in report["patches"]] == list(range(24))
     assert report["patches"][0]["name"] == "dark skin" and not any(p["excluded"] for p in report["patches"])
+    assert all(len(p["calibrated_rgb"]) == 3 and len(p["rendered_rgb"]) == 3 for p in report["patches"])
+    assert np.array(report["quads"]).shape == (24, 4, 2) and report["image_size"] == list(RESOLUTION)
+    assert report["reference"] == {"chart": "BabelColor Average", "light_spectrum": "D65", "spp": 32, "seed": 0,
+                                   "render_seconds": report["reference"]["render_seconds"]}  # fmt: skip
+    assert report["report_png"] == str(report_png)
     assert report_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and report_png.stat().st_size > 20_000
     before = count_calibrations(chart_session)
-    assert calibrate(chart_session, "nominal.dng")[0] == 0
+    code, report, _ = calibrate(chart_session, "nominal.dng")
+    assert code == 0
     assert count_calibrations(chart_session) == before + 1  # a new calibration, never an overwrite
+    # By default the report goes into the workspace's reports/, a new file each time, as the catalogue says.
+    written = Path(report["report_png"])
+    assert written.parent == (chart_session / "reports").absolute() and written.is_file()
+    assert written.name.startswith("calibration-test-session-") and written.suffix == ".png"
+    assert not list(written.parent.glob(".*tmp*"))  # written atomically: no temporary file left
     from catalog import Workspace
 
     with Workspace(chart_session) as workspace:
         latest = workspace.calibrations.newest("test-session")
         assert latest.id == workspace.database.execute("SELECT MAX(id) FROM calibrations").fetchone()[0]
         assert latest.matrix.tolist() == latest.report["matrix"]
+        assert latest.report["report_png"] == str(written)
+        assert workspace.calibrations.get(latest.id).report == latest.report
+        assert workspace.calibrations.get(10**6) is None
         assert workspace.calibrations.newest("no-such-session") is None
+    reports = set(written.parent.iterdir())
+    code, report, _ = calibrate(chart_session, "nominal.dng", "--no-report")
+    assert code == 0 and report["report_png"] is None and set(written.parent.iterdir()) == reports
+
+
+@pytest.mark.slow
+def test_least_squares_is_selectable_and_the_summary_shows_the_constraint(chart_session):
+    result = run_cli("calibrate", "test-session", "--workspace", str(chart_session), "--shot", "nominal.dng",
+                     "--spp", "32", "--objective", "lsq", "--no-report")  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    from catalog import Workspace
+
+    with Workspace(chart_session, read_only=True) as workspace:
+        report = workspace.calibrations.newest("test-session").report
+    assert report["objective"] == "lsq" and report["white_residual"] <= 1e-9
+    lines = result.stdout.splitlines()
+    assert any(line.startswith("objective lsq, white exact on white 9.5 (residual ") for line in lines)
+    cost_line = next(line for line in lines if line.startswith("unconstrained ΔE00-optimal 3x3: mean "))
+    assert f"the white constraint costs {report['constraint_cost']:.2f} mean ΔE00" in cost_line
+    assert not any(line.startswith("warning:") for line in result.stderr.splitlines())
+    assert "report:" not in result.stdout
+    # Least squares pays more for the white than the ΔE00 objective does (it minimises another error).
+    ciede = calibrate(chart_session, "nominal.dng", "--no-report")[1]
+    assert ciede["delta_e"]["mean"] < report["delta_e"]["mean"]
+    assert ciede["constraint_cost"] < report["constraint_cost"]
+
+
+@pytest.mark.slow
+def test_a_tone_curved_chart_is_calibrated_with_the_constraints_cost_warned(chart_session, tmp_path):
+    """A camera JPEG's chart: no 3x3 maps its white and its other patches together; the report says why."""
+    report_png = tmp_path / "jpeg.png"
+    result = run_cli("calibrate", "test-session", "--workspace", str(chart_session), "--shot", "jpeg.dng",
+                     "--spp", "32", "--report", str(report_png))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    from catalog import Workspace
+
+    with Workspace(chart_session, read_only=True) as workspace:
+        report = workspace.calibrations.newest("test-session").report
+    assert report["shot"] == "jpeg.dng" and report["white_residual"] <= 1e-9
+    assert report["constraint_cost"] > 1.0
+    assert report["delta_e"]["mean"] - report["unconstrained"]["delta_e"]["mean"] == pytest.approx(
+        report["constraint_cost"])  # fmt: skip
+    warning = report["constraint_warning"]
+    assert "JPEG" in warning and "flare" in warning and "clipped or underexposed" in warning and "raw file" in warning
+    assert f"warning: {warning}" in result.stderr
+    verdict_line = next(line for line in result.stdout.splitlines() if line.startswith("jpeg.dng: ΔE00 mean"))
+    assert f"and the white constraint costs {report['constraint_cost']:.2f} mean ΔE00" in verdict_line
+    assert report_png.stat().st_size > 20_000
 
 
 @pytest.mark.slow
@@ -139,3 +217,17 @@ def test_a_false_chart_is_refused_not_calibrated(tmp_path):
     )
     with pytest.raises(ChartNotFound, match="implausible"):
         calibrate_chart(image, None, configuration, spp=8)
+
+
+def test_the_settings_defaults_are_the_librarys():
+    """CalibrateSettings (the command line's defaults) and calibrate_chart agree: ciede2000, 64 spp, seed 0."""
+    import inspect
+
+    from calib.calibrate import DEFAULT_OBJECTIVE, calibrate_chart
+    from swatchlab.sessions.calibration import CalibrateSettings
+
+    library = {name: p.default for name, p in inspect.signature(calibrate_chart).parameters.items()
+               if p.kind is p.KEYWORD_ONLY}  # fmt: skip
+    settings = CalibrateSettings()
+    assert library == {"spp": settings.spp, "seed": settings.seed, "objective": settings.objective}
+    assert settings.objective == DEFAULT_OBJECTIVE == "ciede2000" and settings.write_report and settings.report is None

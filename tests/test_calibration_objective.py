@@ -8,11 +8,18 @@ spectral render writes), evenly lit.
 
 import numpy as np
 import pytest
+from chart_fixtures import tone_curved
 
 from calib import CalibrationError, solve_white_constrained, white_residual
-from calib.calibrate import _white_reference_y, rec709_to_lab
+from calib.calibrate import (
+    CONSTRAINT_COST_WARNING,
+    PLAUSIBLE_MEAN_DELTA_E,
+    _white_reference_y,
+    constraint_cost,
+    rec709_to_lab,
+)
 from calib.chart_detection import WHITE_INDEX
-from calib.objectives import delta_e_2000, mean_delta_e_2000, reference_white_of
+from calib.objectives import delta_e_2000, mean_delta_e_2000, reference_white_of, unconstrained_optimum
 from calib.reference_chart import WAVELENGTHS_NM, reference_reflectances
 from configuration.vocabulary import REC709_LUMINANCE
 from swatchlab.demo.chart import DEFAULT_CAMERA
@@ -133,3 +140,45 @@ def test_refusals_are_the_least_squares_ones(demo_camera):
     greys = np.outer(np.linspace(0.1, 0.9, 8), [1.0, 1.0, 1.0])
     with pytest.raises(CalibrationError, match="singular"):
         solve_white_constrained(greys, greys, 7, objective="ciede2000")
+
+
+def constraint_of(camera, target, white_y):
+    matrix = solve_white_constrained(camera, target, WHITE_INDEX, objective="ciede2000", reference_white=white_y)
+    return matrix, constraint_cost(camera, target, matrix, WHITE_INDEX, white_y)
+
+
+def test_the_constraint_costs_little_on_a_linear_chart(demo_camera):
+    # Measured: white exact 0.84, unconstrained 0.81 (its white off by ΔE00 0.44): the constraint costs 0.03.
+    camera, target, white_y = demo_camera
+    matrix, constraint = constraint_of(camera, target, white_y)
+    white_exact = mean_delta_e_2000(matrix, camera, target, white_y)
+    assert constraint.cost == pytest.approx(white_exact - constraint.delta_e["mean"], abs=1e-12)
+    assert 0 <= constraint.cost < 0.2 and constraint.warning is None
+    assert constraint.white_delta_e > 0.1  # the unconstrained matrix buys its mean with the white
+    assert set(constraint.to_dict()) == {"objective", "matrix", "delta_e", "white_delta_e"}
+
+
+def test_a_tone_curved_chart_costs_over_one_and_is_warned_about(demo_camera):
+    # Measured: white exact 15.9, unconstrained 6.6: the constraint costs 9.3.
+    camera, target, white_y = demo_camera
+    _, constraint = constraint_of(tone_curved(camera), target, white_y)
+    assert constraint.cost > CONSTRAINT_COST_WARNING
+    assert "JPEG" in constraint.warning and "raw" in constraint.warning and f"{constraint.cost:.2f}" in (
+        constraint.warning)  # fmt: skip
+    assert constraint.delta_e["mean"] <= PLAUSIBLE_MEAN_DELTA_E  # a real chart: not refused as a false detection
+
+
+def test_the_unconstrained_optimum_is_a_minimum_never_worse_than_its_start(sigma_under_a):
+    camera, target, white_y = sigma_under_a
+    white_exact = both(sigma_under_a)["ciede2000"]
+    free = unconstrained_optimum(camera, target, white_y, starts=(white_exact,))
+    best = mean_delta_e_2000(free, camera, target, white_y)
+    assert best <= mean_delta_e_2000(white_exact, camera, target, white_y)
+    assert np.array_equal(free, unconstrained_optimum(camera, target, white_y, starts=(white_exact,)))
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        step = rng.normal(size=(3, 3))
+        assert mean_delta_e_2000(free + 1e-3 * step / np.linalg.norm(step), camera, target, white_y) >= best - 1e-9
+    # Whatever the exposure: the photograph's scale is divided out, the matrix scales back.
+    scaled = unconstrained_optimum(camera * 1e-3, target, white_y, starts=(white_exact * 1e3,))
+    np.testing.assert_allclose(scaled, free * 1e3, rtol=1e-4)

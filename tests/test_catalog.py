@@ -313,3 +313,70 @@ def test_reads_return_records_with_their_json_decoded(tmp_path):
         assert workspace.calibrations.newest("nope") is None and workspace.images.newest_manifest("nope") is None
         assert workspace.images.newest_manifest("s").text == "text" and workspace.images.sessions() == ["s"]
         assert workspace.database.knows_object(shots[0].object_sha256) and workspace.verify(rehash=True).ok
+
+
+def test_a_schema_6_catalogue_migrates_and_its_old_comparisons_lack_the_new_metrics(tmp_path, monkeypatch):
+    """A workspace made by the schema of before the yarn-scale metrics (6 migrations) opens; its comparisons read
+    back with those metrics None (missing, not an error) in the records, the aggregate, the gallery's data and
+    pages, and a comparison made after the migration has them."""
+    from starlette.testclient import TestClient
+
+    from catalog import database, schema
+    from web import create_app, gallery_data
+
+    new = ("yarn_scale_error", "histogram_distance", "spectrum_distance")
+    old = {"rmse": 0.1, "relative_mse": 0.2, "ssim": 0.7, "flip": 0.3, "delta_e": 2.0}
+    assert set(METRIC_NAMES) == {*old, *new}
+    root = tmp_path / "ws"
+    with monkeypatch.context() as patch:
+        patch.setattr(database, "MIGRATIONS", schema.MIGRATIONS[:6])
+        patch.setattr(database, "SCHEMA_VERSION", 6)
+        with Workspace(root) as workspace:
+            assert workspace.schema_version == 6
+            columns = {row["name"] for row in workspace.database.all("PRAGMA table_info(comparisons)")}
+            assert not columns & {*new, "yarn_scale_px"}
+            sha, _ = workspace.objects.put({"RGB": np.ones((2, 2, 3), np.float32)})
+            _, manifest_id = workspace.images.add_manifest("s", "/x", "text", "sha")
+            shot_id = workspace.images.add_shot(manifest_id, 0, file="0.dng", role="sample", material="wool",
+                                                split="fit", configuration=_configuration(0).to_dict())  # fmt: skip
+            image_id = workspace.images.add(_record(shot_id, sha))
+            render_id = workspace.renders.add(_render_record(shot_id, image_id, "fiber", sha))
+            row = {"render_id": render_id, "image_id": image_id, "shot_id": shot_id, "calibration_id": None,
+                   "model": "fiber", "split": "fit", "aligned": 0, "shift_y": 0.0, "shift_x": 0.0,
+                   "relative_epsilon": 0.01, "ssim_exposure": 1.0, "pixels": 4, "seconds": 0.0,
+                   "created_at": "2024-01-01T00:00:00Z", **old,
+                   **{f"{name}_sha256": sha for name in COMPARISON_IMAGES}}  # fmt: skip
+            with workspace.database.transaction():
+                workspace.database.insert("comparisons", row)
+
+    with Workspace(root) as workspace:  # migrated forward on open
+        assert workspace.schema_version == SCHEMA_VERSION == 7
+        (stored,) = workspace.comparisons.of_session("s")
+        assert stored.metrics == {**old, **dict.fromkeys(new)} and stored.yarn_scale_px is None
+        (means,) = workspace.comparisons.means_of_session("s")
+        assert means.means == pytest.approx({**old, **dict.fromkeys(new)})
+        # A comparison made now has them; the aggregate averages the values there are.
+        record = _comparison(render_id, image_id, shot_id, "fiber", "fit",
+                             {**{k: 2 * v for k, v in old.items()}, **dict.fromkeys(new, 0.5)})  # fmt: skip
+        workspace.comparisons.add(record, {name: (stored.photo_sha256, 1) for name in COMPARISON_IMAGES})
+        (means,) = workspace.comparisons.means_of([stored.id, stored.id + 1])
+        assert means.means == pytest.approx({**{k: 1.5 * v for k, v in old.items()}, **dict.fromkeys(new, 0.5)})
+        workspace.database.execute("DELETE FROM comparisons WHERE id = ?", (stored.id + 1,))
+
+    with Workspace(root, read_only=True) as workspace:
+        shot = gallery_data.shot(workspace, "s", shot_id)
+        assert shot["panes"][1]["metrics"] == {**old, **dict.fromkeys(new)}
+        for name in new:  # sortable, the missing value last
+            listed = gallery_data.configurations(workspace, "s", "wool", sort=name, model="fiber")
+            assert listed["items"][0]["metrics"]["fiber"][name] is None
+        session = gallery_data.materials(workspace, "s")
+        assert session["materials"][0]["errors"]["fiber"]["fit"] == pytest.approx({**old, **dict.fromkeys(new)})
+    client = TestClient(create_app(root))
+    page = client.get(f"/s/s/shot/{shot_id}")
+    assert page.status_code == 200
+    for name in new:
+        assert f">{gallery_data.METRIC_INFO[name]['label']}</th>" in page.text
+    row = page.text.split('id="shot-metrics"')[1].split("<tbody>")[1].split("</tr>")[0]
+    assert row.count("<td>–</td>") == len(new) + 2  # the new metrics, the fit, the yarn scale: missing
+    assert client.get("/s/s/m/wool?sort=spectrum_distance").status_code == 200
+    assert client.get("/s/s").status_code == 200

@@ -2,12 +2,15 @@
 score worse, fit and held-out shots aggregate apart, a re-run recomputes nothing, the store stays consistent."""
 
 import json
+import math
 import sqlite3
 
 import pytest
 from conftest import run_cli
 from rendered_session import add_known_calibration, write_rendered_session
 from test_fitting import TRUTH
+
+from fit.synthetic_targets import apparatus_configuration
 
 WRONG = {"c_r": [0.6, 0.6, 0.6], "beta_r_deg": 9.0, "c_tt": [0.1, 0.1, 0.9], "beta_tt_deg": 40.0, "gamma_tt_deg": 40.0}
 SHOTS = (
@@ -65,6 +68,15 @@ def test_right_parameters_score_better_than_wrong_ones_on_every_metric(compared)
         # dominated by the moire on near-black pixels, does not tell them apart (11.2 against 9.0).
         assert a["delta_e"] < 8.0 and a["pixels"] == 32 * 24 and a["shift"] == [0.0, 0.0]
     assert by_file["wool_front.dng"]["relative_mse"] < by_file["felt_front.dng"]["relative_mse"]
+    # The metrics at the yarn scale: one 0.3 mm cotton yarn is 1.1 pixels here (8 cm away, 6 degrees over 32
+    # pixels), so the spectrum has no band above it (missing); the low-passed error and the histogram rank them.
+    camera = apparatus_configuration(60, 90, 60).camera  # every shot's camera
+    footprint = math.dist(camera.position, (0, 0, 0)) * 2 * math.tan(math.radians(camera.fov_deg / 2)) / 32
+    for right, wrong in (("wool_front.dng", "felt_front.dng"), ("wool_under.dng", "felt_under.dng")):
+        a, b = by_file[right], by_file[wrong]
+        assert a["yarn_scale_px"] == pytest.approx(0.3e-3 / footprint) and b["yarn_scale_px"] == a["yarn_scale_px"]
+        assert a["yarn_scale_error"] < b["yarn_scale_error"] and a["histogram_distance"] < b["histogram_distance"]
+        assert a["spectrum_distance"] is None and b["spectrum_distance"] is None
     groups = {(a["material"], a["split"]): a for a in report["aggregates"]}
     assert set(groups) == {("wool", "fit"), ("wool", "holdout"), ("felt", "fit"), ("felt", "holdout")}
     assert groups[("wool", "fit")]["shots"] == 2
@@ -89,3 +101,24 @@ def test_alignment_finds_no_shift_where_there_is_none(compared):
     for comparison in json.loads(aligned.stdout)["comparisons"]:
         assert comparison["status"] == "compared"
         assert all(abs(s) <= 0.5 for s in comparison["shift"]), comparison
+
+
+def test_comparisons_made_before_the_yarn_scale_metrics_are_made_again_and_the_tables_show_them(compared):
+    """A comparison without a yarn scale (catalogued before the metrics that need one) is not `unchanged`: the next
+    compare makes it again, with them; the tables head the metrics with the vocabulary's labels."""
+    from configuration.vocabulary import METRICS
+
+    workspace = compared[0]
+    db = sqlite3.connect(workspace / "catalog.sqlite")
+    with db:
+        db.execute("UPDATE comparisons SET yarn_scale_px = NULL, yarn_scale_error = NULL, histogram_distance = NULL,"
+                   " spectrum_distance = NULL WHERE aligned = 0")  # fmt: skip
+    again = cli(workspace, "compare", "test-session", "--json")
+    assert again.returncode == 0, again.stderr
+    comparisons = json.loads(again.stdout)["comparisons"]
+    assert {c["status"] for c in comparisons} == {"compared"}
+    assert all(c["yarn_scale_px"] > 0 and c["histogram_distance"] is not None for c in comparisons)
+    tables = cli(workspace, "compare", "test-session")
+    assert tables.returncode == 0, tables.stderr
+    header = tables.stdout.splitlines()[0]
+    assert "yarn px" in header and all(metric.label in header for metric in METRICS.values())

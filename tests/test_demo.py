@@ -4,6 +4,7 @@ none of the models is."""
 
 import hashlib
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -41,7 +42,10 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     assert {shot["status"] for shot in stages["ingest"]["shots"]} == {"ingested"}
     calibration = stages["calibrate"]
     assert calibration["white_residual"] <= 1e-9 and calibration["delta_e"]["mean"] <= 1.5
-    assert (workspace / "demo-calibration.png").is_file()
+    # Its report PNG is where calibrate puts one by default: the workspace's reports/.
+    report_png = Path(calibration["report_png"])
+    assert report_png.is_file() and report_png.parent == (workspace / "reports").absolute()
+    assert calibration["objective"] == "ciede2000" and calibration["constraint_warning"] is None
     assert "[demo] calibrate:" in result.stderr
     fitted = stages["fit"]
     assert "[demo] fit cotton (20 steps):" in result.stderr

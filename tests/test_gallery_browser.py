@@ -160,3 +160,46 @@ def test_the_viewer_needs_nothing_from_outside(gallery, browser):
         u for u in requests if not u.startswith(gallery)
     ]
     page.close()
+
+
+def test_the_calibration_page_shows_the_matrix_worst_patches_quads_and_cost(gallery, browser):
+    import re
+
+    OUTPUT.mkdir(parents=True, exist_ok=True)
+    page = browser.new_page(viewport={"width": 1280, "height": 800})
+    errors, failed = [], []
+    page.on("pageerror", lambda error: errors.append(str(error)))
+    page.on("response", lambda response: failed.append(response.url) if response.status >= 400 else None)
+    page.goto(gallery + "/s/demo")
+    page.click("text=colour calibration")
+    page.wait_for_selector("#chart-overlay")
+    page.wait_for_load_state("networkidle")
+    page.screenshot(path=str(OUTPUT / "7-calibration.png"))
+    page.screenshot(path=str(OUTPUT / "7-calibration-full.png"), full_page=True)
+    # The matrix as a 3x3 matrix, to five decimals.
+    values = page.locator("#matrix tr.matrix-row td.value")
+    assert page.locator("#matrix tr.matrix-row").count() == 3 and values.count() == 9
+    assert all(re.fullmatch(r"-?\d+\.\d{5}", values.nth(k).inner_text().strip()) for k in range(9))
+    # The worst patches marked, on the swatches, in the table and on the photograph's quads.
+    worst = page.locator("#swatches g.swatch.worst")
+    assert worst.count() == 3 and page.locator('#swatches g[data-worst="1"]').count() == 1
+    first = float(page.locator('#swatches g[data-worst="1"] text.delta').text_content().removeprefix("ΔE "))
+    shown = [float(t.removeprefix("ΔE ")) for t in page.locator("#swatches text.delta").all_text_contents()
+             if t != "excluded"]  # fmt: skip
+    assert first == max(shown)
+    assert page.locator("#patches tr.patch.worst").count() == 3
+    # The quads over the calibrated photograph: 24 polygons inside the image's frame, the worst drawn apart.
+    assert page.locator("#chart-overlay polygon.quad").count() == 24
+    assert page.locator("#chart-overlay polygon.worst").count() == 3
+    box, image = (page.locator(s).bounding_box() for s in ("#chart-overlay", "#chart-overlay image"))
+    assert box["width"] > 400 and abs(image["width"] - box["width"]) < 3
+    stroke = page.eval_on_selector("#chart-overlay polygon.worst", "p => getComputedStyle(p).stroke")
+    assert stroke != page.eval_on_selector("#chart-overlay polygon.fitted", "p => getComputedStyle(p).stroke")
+    # The constraint's cost, the white residual in a few digits, and the report PNG behind its link.
+    assert re.search(r"\d+\.\d\d mean ΔE00: white exact \d+\.\d\d against \d+\.\d\d", page.inner_text("#constraint-cost"))
+    assert re.fullmatch(r"\d\.\de-\d\d", page.inner_text("#white-residual"))
+    assert "ciede2000" in page.inner_text("#objective") and "MCC" in page.inner_text("#detection")
+    report = page.request.get(gallery + page.get_attribute("#report-link", "href"))
+    assert report.status == 200 and report.headers["content-type"] == "image/png" and report.body()[:4] == b"\x89PNG"
+    assert not errors and not failed, (errors, failed)
+    page.close()

@@ -128,7 +128,7 @@ def test_bad_files_fail_alone_with_one_line_errors(session_folder, workspace_dir
         "empty.dng": "empty file",
         "cut.dng": "not a raw file",
         "picture.dng": "not a raw file",
-        "folder.dng": "Is a directory",
+        "folder.dng": "not a regular file (a directory)",
         "absent.dng": "not found",
     }
     for name, message in expected.items():

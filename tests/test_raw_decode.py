@@ -1,5 +1,7 @@
 """Linear decoding of real DNG files through rawpy: levels, CFA orders, clipping, demosaic modes, darks."""
 
+import os
+
 import numpy as np
 import pytest
 import rawpy
@@ -153,5 +155,61 @@ def test_bad_files_give_one_line_errors(tmp_path, content, message):
 
 def test_unreadable_path_is_a_clear_error(tmp_path):
     (tmp_path / "folder.dng").mkdir()
-    with pytest.raises(RawDecodeError, match="cannot read: Is a directory"):
+    with pytest.raises(RawDecodeError, match=r"not a regular file \(a directory\)"):
         RawFile.open(tmp_path / "folder.dng")
+    os.mkfifo(tmp_path / "pipe.dng")  # refused before it is opened for reading: that would wait forever
+    with pytest.raises(RawDecodeError, match=r"not a regular file \(a FIFO\)"):
+        RawFile.open(tmp_path / "pipe.dng")
+    with pytest.raises(RawDecodeError, match="cannot read: No such file"):
+        RawFile.open(tmp_path / "absent.dng")
+
+
+def test_exposure_tags_are_checked_as_the_file_writes_them(tmp_path):
+    """LibRaw reads ExposureTime 1/0 as 1 s and passes a negative SRATIONAL on; the file's own tags tell."""
+    from ingest.dng_writer import TagRational
+
+    cases = {
+        DngExposure(400, 1 / 250, 5.6): {},
+        DngExposure(400, TagRational(1, 0), 5.6): {"exposure_s": "ExposureTime 1/0 has a zero denominator"},
+        DngExposure(400, TagRational(-1, 100, signed=True), TagRational(8, 0)): {
+            "exposure_s": "ExposureTime -1/100 is not > 0", "f_number": "FNumber 8/0 has a zero denominator"},
+        DngExposure(None, TagRational(0, 1), 5.6): {},  # 0 is "not given", as LibRaw has it
+    }  # fmt: skip
+    for exposure, invalid in cases.items():
+        path = write_dng(tmp_path / "e.dng", flat_mosaic("RGGB"), exposure=exposure)
+        with RawFile.open(path) as raw:
+            assert dict(raw.exposure.invalid) == invalid, exposure
+            for key in invalid:
+                assert getattr(raw.exposure, key) is None
+            if not invalid and exposure.iso:
+                assert raw.exposure.exposure_s == pytest.approx(1 / 250, rel=1e-6) and raw.exposure.iso == 400
+
+
+def test_exposure_tags_of_a_big_endian_tiff_and_of_no_tiff():
+    import struct
+
+    from ingest.exif import exposure_tags
+
+    # Header | IFD0 (one entry: the EXIF pointer) | EXIF IFD (ExposureTime 1/0, FNumber 4/1, ISO 800) | values.
+    exif_at = 8 + 2 + 12 + 4
+    values_at = exif_at + 2 + 3 * 12 + 4
+    blob = b"MM\0*" + struct.pack(">I", 8)
+    blob += struct.pack(">H", 1) + struct.pack(">HHII", 34665, 4, 1, exif_at) + struct.pack(">I", 0)
+    blob += struct.pack(">H", 3)
+    blob += struct.pack(">HHII", 33434, 5, 1, values_at) + struct.pack(">HHII", 33437, 5, 1, values_at + 8)
+    blob += struct.pack(">HHIHH", 34855, 3, 1, 800, 0) + struct.pack(">I", 0)
+    blob += struct.pack(">IIII", 1, 0, 4, 1)
+    tags = exposure_tags(blob)
+    assert (tags["ExposureTime"].text, tags["ExposureTime"].value) == ("1/0", None)
+    assert tags["FNumber"].value == 4.0 and tags["ISO"].value == 800.0
+    assert exposure_tags(b"\x89PNG\r\n\x1a\n" + bytes(100)) == {}
+    assert exposure_tags(blob[:40]) == {}  # cut short: nothing, and LibRaw's reading stands alone
+
+
+@pytest.mark.parametrize("white", [min(BLACK), min(BLACK) - 100, max(BLACK)])
+def test_a_white_level_at_or_below_a_black_level_is_refused(tmp_path, white):
+    path = write_dng(tmp_path / "w.dng", np.minimum(flat_mosaic("RGGB"), white).astype(np.uint16),
+                     black_levels=BLACK, white_level=white)  # fmt: skip
+    with pytest.raises(RawDecodeError, match=f"white level {white} is at or below its black level") as caught:
+        RawFile.open(path)
+    assert "530" in str(caught.value) and "\n" not in str(caught.value)

@@ -3,6 +3,7 @@ command line reads its defaults from them); and the scene cache renders share: b
 out first."""
 
 from dataclasses import fields, replace
+from pathlib import Path
 
 import pytest
 
@@ -61,6 +62,8 @@ def test_fit_settings_reject_a_bad_value_by_field(field, value, message):
     [
         (lambda: CalibrateSettings(spp=0), "spp 0: expected at least 1"),
         (lambda: CalibrateSettings(seed=-1), "seed -1: expected a whole number in"),
+        (lambda: CalibrateSettings(objective="l1"), "objective 'l1': expected one of lsq, ciede2000"),
+        (lambda: CalibrateSettings(report=Path("r.png"), write_report=False), "a report path and no report"),
         (lambda: IngestSettings(demosaic="quarter"), "demosaic 'quarter': expected one of half, full"),
         (lambda: IngestSettings(compression="lzma"), "compression 'lzma': expected one of"),
         (lambda: IngestSettings(jobs=0), "jobs 0: expected at least 1"),
@@ -101,7 +104,8 @@ def test_the_command_line_defaults_are_the_settings_defaults():
     assert _cli_values(["fit", "S", "--material", "M"], names) == {name: getattr(fit, name) for name in names}
     args = build_parser().parse_args(["calibrate", "S"])
     calibrate = CalibrateSettings()
-    assert (args.shot, args.calibration_spp, args.report) == (calibrate.shot, calibrate.spp, calibrate.report)
+    assert (args.shot, args.calibration_spp, args.objective, args.report, not args.no_report) == (
+        calibrate.shot, calibrate.spp, calibrate.objective, calibrate.report, calibrate.write_report)  # fmt: skip
     args = build_parser().parse_args(["compare", "S"])
     assert (args.align, args.uncalibrated) == (CompareSettings.align, CompareSettings.uncalibrated)
     assert (args.jobs, args.scheduler, args.retries) == (RunOn.jobs, RunOn.scheduler, RunOn.retries)
@@ -111,12 +115,14 @@ def test_the_command_line_defaults_are_the_settings_defaults():
     assert args.jobs is None  # and the ingest command reads None as IngestSettings.jobs
 
 
-def test_the_demo_builds_the_stage_settings_it_always_ran_with(tmp_path):
+def test_the_demo_builds_the_stage_settings_it_always_ran_with():
     from swatchlab.cli import DemoSettings
 
     args = build_parser().parse_args(["demo", "--fit-iterations", "3", "--seed", "5"])
-    demo = DemoSettings.from_args(args, tmp_path)
-    assert demo.calibrate == CalibrateSettings(spp=32, report=tmp_path / "demo-calibration.png")
+    demo = DemoSettings.from_args(args)
+    assert demo.calibrate == CalibrateSettings(spp=32)  # its report in the workspace's reports/, as calibrate's
+    assert DemoSettings.from_args(build_parser().parse_args(["demo", "--report", "r.png"])).calibrate.report == Path(
+        "r.png")  # fmt: skip
     assert demo.fit == FitSettings(iterations=3, spp=8, max_width=48, quality="preview", seed=5)
     assert demo.fit_material == "cotton"
     assert demo.render == RenderSettings(quality="preview", seed=5)

@@ -1,9 +1,11 @@
 """The gallery over HTTP (Starlette's test client): pages, the JSON API, image serving, and its security."""
 
 import hashlib
+import io
 import json
 import os
 from dataclasses import asdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -44,7 +46,7 @@ def test_navigation_sessions_materials_configurations_shot_calibration(client, d
     assert shot.status_code == 200 and shot.text.count('class="pane-canvas"') == 1 + len(MODELS)  # photo + models
     assert 'src="/static/viewer.js"' in shot.text and "http" not in shot.text.split("<body>")[1].split("/static")[0]
     calibration = client.get("/s/demo/calibration")
-    assert calibration.status_code == 200 and calibration.text.count("<tr><td>") >= 24
+    assert calibration.status_code == 200 and calibration.text.count('<tr class="patch') == 24
     assert client.get("/s/nope").status_code == 404 and client.get("/s/demo/m/wool").status_code == 404
     assert client.get("/s/demo/shot/999999").status_code == 404
 
@@ -165,8 +167,10 @@ def test_names_from_manifests_are_escaped(tmp_path):
 def test_no_route_changes_state_and_the_default_bind_is_local(client, demo_workspace):
     before = hashlib.sha256((demo_workspace / "catalog.sqlite").read_bytes()).hexdigest()
     shot_id = sample_rows(demo_workspace)[0]["shot_id"]
+    calibration_id = client.get("/api/s/demo/calibration").json()["id"]
     routes = ["/", "/s/demo", "/s/demo/m/silk", f"/s/demo/shot/{shot_id}", "/s/demo/calibration", "/api/sessions",
-              "/api/s/demo", "/api/s/demo/m/silk", f"/api/s/demo/shot/{shot_id}", "/api/s/demo/calibration"]  # fmt: skip
+              "/api/s/demo", "/api/s/demo/m/silk", f"/api/s/demo/shot/{shot_id}", "/api/s/demo/calibration",
+              f"/s/demo/calibration/{calibration_id}/chart.png", f"/s/demo/calibration/{calibration_id}/report.png"]  # fmt: skip
     for route in routes:
         assert client.get(route).status_code == 200, route
         for method in ("post", "put", "delete", "patch"):
@@ -229,7 +233,7 @@ def test_handlers_doing_io_run_in_the_thread_pool(client, demo_workspace):
     from starlette.routing import Route
 
     endpoints = [route.endpoint for route in client.app.routes if isinstance(route, Route)]
-    assert len(endpoints) == 12 and not any(inspect.iscoroutinefunction(e) for e in endpoints)
+    assert len(endpoints) == 14 and not any(inspect.iscoroutinefunction(e) for e in endpoints)
     sha = an_object(client, demo_workspace)
     app = create_app(demo_workspace)
     assert app.state.thumbnail is not client.app.state.thumbnail  # each app its own cache
@@ -259,3 +263,115 @@ def test_the_viewer_takes_the_error_images_from_the_vocabulary(client, demo_work
     assert all(f'<option value="{name}">' in page for name in ERROR_IMAGES)
     viewer = client.get("/static/viewer.js").text
     assert all(f'"{name}"' not in viewer for name in ERROR_IMAGES)  # no copy of the list in the script
+
+
+def test_the_calibration_page_shows_the_matrix_quads_swatches_and_the_constraints_cost(client):
+    data = client.get("/api/s/demo/calibration").json()
+    assert data["objective"] == "ciede2000" and data["report_available"] is True
+    assert data["constraint_cost"] == pytest.approx(data["delta_e"]["mean"] - data["unconstrained"]["delta_e"]["mean"])
+    worst = sorted((p for p in data["swatches"] if p["worst"]), key=lambda p: p["worst"])
+    measured = sorted((p["delta_e"] for p in data["patches"] if p["delta_e"] is not None), reverse=True)
+    assert [p["delta_e"] for p in worst] == measured[: gallery_data.WORST_PATCHES]
+    assert all(p["photo_colour"].startswith("#") and len(p["render_colour"]) == 7 for p in data["swatches"])
+    overlay = data["overlay"]
+    assert (overlay["width"], overlay["height"]) == (data["chart_width"], data["chart_height"])
+    assert len(overlay["polygons"]) == 24 and {q["kind"] for q in overlay["polygons"]} <= {"fitted", "worst", "excluded"}
+    page = client.get("/s/demo/calibration").text
+    assert page.count('<tr class="matrix-row">') == 3 and page.count('<td class="value">') == 9
+    assert f'{data["matrix"][0][0]:.5f}' in page
+    assert f'<span id="white-residual">{data["white_residual"]:.1e}</span>' in page  # not 20 digits
+    assert page.count("<polygon ") == 24 and page.count('class="quad worst"') == gallery_data.WORST_PATCHES
+    assert page.count('data-worst="') == gallery_data.WORST_PATCHES
+    assert f"<strong>{data['constraint_cost']:.2f}</strong> mean ΔE00" in page
+    assert "OpenCV&#39;s MCC detector" in page and "BabelColor Average" in page and "32 spp" in page
+    assert "white 9.5 (patch 18)" in page
+    assert f'href="/s/demo/calibration/{data["id"]}/report.png"' in page
+    assert f'href="/s/demo/calibration/{data["id"]}/chart.png"' in page
+    assert "http" not in page.split("<body>")[1]  # nothing from outside
+
+
+def test_a_calibrations_pictures_are_served_by_its_id(client, demo_workspace):
+    data = client.get("/api/s/demo/calibration").json()
+    base = f"/s/demo/calibration/{data['id']}"
+    report = client.get(f"{base}/report.png")
+    assert report.status_code == 200 and report.headers["content-type"] == "image/png"
+    assert report.content == Path(data["report_png"]).read_bytes()
+    assert report.headers["X-Content-Type-Options"] == "nosniff"
+    again = client.get(f"{base}/report.png", headers={"If-None-Match": report.headers["ETag"]})
+    assert again.status_code == 304 and again.content == b""
+    chart = client.get(f"{base}/chart.png")
+    assert chart.status_code == 200 and chart.content[:8] == b"\x89PNG\r\n\x1a\n" and "immutable" in chart.headers[
+        "Cache-Control"]  # fmt: skip
+    from PIL import Image
+
+    assert Image.open(io.BytesIO(chart.content)).size == (data["chart_width"], data["chart_height"])
+    assert client.get(f"{base}/chart.png", headers={"If-None-Match": chart.headers["ETag"]}).status_code == 304
+    assert client.get(f"{base}/chart.png?w=4").status_code == 400
+    assert client.get(f"{base}/chart.png?w=x").status_code == 400
+    for path in (f"/s/demo/calibration/{data['id'] + 1000}/report.png", f"/s/nope/calibration/{data['id']}/chart.png",
+                 "/s/demo/calibration/x/report.png", "/s/demo/calibration/" + "9" * 25 + "/chart.png",
+                 f"{base}/../../catalog.sqlite", f"{base}/report.png/..%2f..%2fcatalog.sqlite"):  # fmt: skip
+        response = client.get(path)
+        assert response.status_code == 404, (path, response.status_code)
+        assert b"SQLite format" not in response.content
+
+
+def test_only_a_report_png_in_the_workspaces_reports_is_served(tmp_path):
+    """`calibration_report_file`: the catalogue's path, when it is a plain .png directly in reports/."""
+    root = tmp_path / "workspace"
+    with Workspace(root) as workspace:
+        reports = root / "reports"
+        reports.mkdir()
+        (reports / "calibration-s-1.png").write_bytes(b"png")
+        (reports / "notes.txt").write_text("x")
+        outside = tmp_path / "outside.png"
+        outside.write_bytes(b"secret")
+        (reports / "link.png").symlink_to(outside)
+        (reports / "sub").mkdir()
+        (reports / "sub" / "deep.png").write_bytes(b"png")
+
+        def served(named):
+            return gallery_data.calibration_report_file(workspace, {"report_png": named})
+
+        assert served(str((reports / "calibration-s-1.png").absolute())) == reports / "calibration-s-1.png"
+        assert served("reports/calibration-s-1.png") == reports / "calibration-s-1.png"
+        # Moved since: the name is looked up in this workspace's reports/.
+        assert served("/elsewhere/old-workspace/reports/calibration-s-1.png") == reports / "calibration-s-1.png"
+        refused = [None, "", 3, str(outside), str(reports / "link.png"), str(reports / "notes.txt"),
+                   str(reports / "sub" / "deep.png"), str(reports / ".." / "catalog.sqlite"),
+                   str(reports / ".." / "reports" / ".." / "outside.png"), str(reports / "missing.png"),
+                   str(tmp_path / "calibration-s-1.png"), "../outside.png", str(reports)]  # fmt: skip
+        for named in refused:
+            assert served(named) is None, named
+    # A reports/ that is itself a link elsewhere serves nothing.
+    other = tmp_path / "other"
+    (other / "reports").mkdir(parents=True)
+    (other / "reports" / "r.png").write_bytes(b"png")
+    with Workspace(other) as workspace:
+        (other / "reports").rename(other / "real")
+        (other / "reports").symlink_to(other / "real")
+        assert gallery_data.calibration_report_file(workspace, {"report_png": str(other / "reports" / "r.png")}) is None
+
+
+def test_every_metric_of_the_vocabulary_is_shown_labelled_and_sortable(client):
+    """The yarn-scale metrics beside the pixel ones: headed by their labels (meaning and direction on hover) on the
+    session and shot pages, offered by the material page's sort, and sorted by the API with missing values last."""
+    from configuration.vocabulary import METRICS
+
+    session = client.get("/s/demo").text
+    shot_id = client.get("/api/s/demo/m/cotton").json()["items"][0]["shot_id"]
+    shot = client.get(f"/s/demo/shot/{shot_id}").text
+    for name, metric in METRICS.items():
+        direction = "lower" if metric.lower_is_better else "higher"
+        assert f'{direction} is better)">{metric.label}</th>' in session and f">{metric.label}</th>" in shot
+        assert f'<option value="{name}"' in client.get(f"/s/demo/m/cotton?sort={name}").text
+        items = client.get(f"/api/s/demo/m/cotton?sort={name}&model=fiber").json()["items"]
+        values = [item["metrics"]["fiber"][name] for item in items]
+        assert None not in values and values == sorted(values)
+    # A cotton yarn is 2.1 pixels in the suite's half-size demo (silk's 0.85: no spectrum band above it, its
+    # spectrum distance missing): every new metric is there.
+    panes = client.get(f"/api/s/demo/shot/{shot_id}").json()["panes"]
+    for pane in panes[1:]:
+        assert pane["render"]["yarn_scale_px"] == pytest.approx(2.13, abs=0.01)
+        assert all(pane["metrics"][name] is not None for name in ("yarn_scale_error", "histogram_distance",
+                                                                   "spectrum_distance"))  # fmt: skip

@@ -5,7 +5,10 @@ held-out) -> a material's configurations (thumbnails, sortable, filterable,
 paginated) -> one configuration (the viewer), and a session's calibration.
 `/api/...` serves the same data as JSON. Images are served only by content
 hash, only when the catalogue knows the object and the file is a plain file
-inside the object store (no symlink); anything else is 404. Every route is GET.
+inside the object store (no symlink); anything else is 404. A calibration's
+two pictures go by its id: its chart photograph with its matrix applied, and
+its report PNG, only the one the catalogue names and only when that is a plain
+file inside the workspace's reports/. Every route is GET.
 
 Structure: the handlers are module-level plain `def` functions, so Starlette
 runs each in its thread pool and a slow SQLite query or thumbnail never blocks
@@ -31,7 +34,10 @@ from pathlib import Path
 
 from jinja2 import Environment, FileSystemLoader, select_autoescape
 from starlette.applications import Starlette
+from starlette.convertors import Convertor, register_url_convertor
+from starlette.datastructures import MutableHeaders
 from starlette.exceptions import HTTPException
+from starlette.middleware import Middleware
 from starlette.requests import Request
 from starlette.responses import HTMLResponse, JSONResponse, Response
 from starlette.routing import Mount, Route
@@ -40,7 +46,14 @@ from starlette.staticfiles import StaticFiles
 from catalog import Workspace
 from configuration.vocabulary import DISPLAY_REFERRED_IMAGES, ERROR_IMAGES
 from web import gallery_data
-from web.images import THUMBNAIL_MAX_WIDTH, half_float_buffer, rgb_of, thumbnail_png
+from web.images import (
+    CHART_MAX_WIDTH,
+    THUMBNAIL_MAX_WIDTH,
+    calibrated_chart_png,
+    half_float_buffer,
+    rgb_of,
+    thumbnail_png,
+)
 
 HERE = Path(__file__).parent
 THUMBNAIL_CACHE_SIZE = 2048
@@ -51,11 +64,49 @@ _SECURITY = {"X-Content-Type-Options": "nosniff", "Content-Security-Policy": "de
 _ERROR_IMAGE_LABELS = {"relative": "relative error", "flip": "FLIP"}
 
 
+class RowId(Convertor):
+    """A catalogue row id in a path (`{shot_id:row_id}`): 1 to 18 digits, so that it fits SQLite's 64-bit
+    integers; a longer or signed one matches no route (404, not a 500 from int() or from SQLite)."""
+
+    regex = "[0-9]{1,18}"
+
+    def convert(self, value: str) -> int:
+        return int(value)
+
+    def to_string(self, value: int) -> str:
+        return str(value)
+
+
+register_url_convertor("row_id", RowId())  # Starlette's registry of path types, by name: idempotent
+
+
+class SecurityHeaders:
+    """ASGI middleware: `_SECURITY`'s headers on every HTTP response (pages, JSON, images, static files,
+    304s, every 4xx), unless the handler set its own."""
+
+    def __init__(self, app) -> None:
+        self.app = app
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def send_with_headers(message) -> None:
+            if message["type"] == "http.response.start":
+                headers = MutableHeaders(scope=message)
+                for name, value in _SECURITY.items():
+                    headers.setdefault(name, value)
+            await send(message)
+
+        await self.app(scope, receive, send_with_headers)
+
+
 def create_app(workspace_root: str | os.PathLike) -> Starlette:
     """The gallery of the workspace at `workspace_root` (opened read-only on every request)."""
     root = Path(workspace_root)
     Workspace(root, read_only=True).close()  # fail now, with the reason, rather than on every request
-    app = Starlette(routes=_routes())
+    app = Starlette(routes=_routes(), middleware=[Middleware(SecurityHeaders)])
     app.state.workspace_root = root
     app.state.templates = _templates()
     app.state.thumbnail = functools.lru_cache(maxsize=THUMBNAIL_CACHE_SIZE)(functools.partial(_render_thumbnail, root))
@@ -67,12 +118,14 @@ def _routes() -> list:
         Route("/", index),
         Route("/s/{session}", session_page),
         Route("/s/{session}/m/{material}", material_page),
-        Route("/s/{session}/shot/{shot_id:int}", shot_page),
+        Route("/s/{session}/shot/{shot_id:row_id}", shot_page),
         Route("/s/{session}/calibration", calibration_page),
+        Route("/s/{session}/calibration/{calibration_id:row_id}/chart.png", calibration_chart),
+        Route("/s/{session}/calibration/{calibration_id:row_id}/report.png", calibration_report),
         Route("/api/sessions", api_sessions),
         Route("/api/s/{session}", api_materials),
         Route("/api/s/{session}/m/{material}", api_configurations),
-        Route("/api/s/{session}/shot/{shot_id:int}", api_shot),
+        Route("/api/s/{session}/shot/{shot_id:row_id}", api_shot),
         Route("/api/s/{session}/calibration", api_calibration),
         Route("/objects/{sha}.f16", linear_image),
         Route("/thumbs/{sha}.png", thumbnail),
@@ -123,14 +176,32 @@ def _page(request: Request, name: str, **context) -> HTMLResponse:
 
 
 def _data(request: Request, function: Callable, *args, **kwargs):
-    """`function(workspace, *args, **kwargs)`; its NotFound is 404, its ValueError 400."""
+    """`function(workspace, *args, **kwargs)`; its NotFound is 404, its ValueError 400 (their messages with
+    what they echo of the request shortened, `_shortened`)."""
     with _open_workspace(request) as workspace:
         try:
             return function(workspace, *args, **kwargs)
         except gallery_data.NotFound as error:
-            raise HTTPException(404, str(error)) from None
+            raise HTTPException(404, _shortened(request, str(error))) from None
         except ValueError as error:
-            raise HTTPException(400, str(error)) from None
+            raise HTTPException(400, _shortened(request, str(error))) from None
+
+
+_ECHO_LIMIT = 64  # characters of one request parameter that an error's body repeats
+_MESSAGE_LIMIT = 480  # characters of an error's body in all
+
+
+def _shortened(request: Request, message: str) -> str:
+    """`message` with each long request parameter it repeats cut to `_ECHO_LIMIT` characters (and its
+    length said), then cut in the middle to `_MESSAGE_LIMIT`: a 100 kB `sort` is not sent back."""
+    values = {*request.query_params.values(), *(str(v) for v in request.path_params.values())}
+    for value in sorted(values, key=len, reverse=True):
+        if len(value) > _ECHO_LIMIT and value in message:
+            message = message.replace(value, f"{value[:_ECHO_LIMIT]}… ({len(value)} characters)")
+    if len(message) > _MESSAGE_LIMIT:
+        half = _MESSAGE_LIMIT // 2
+        message = f"{message[:half]} … {message[-half:]}"
+    return message
 
 
 def _configuration_query(request: Request) -> dict:
@@ -213,6 +284,56 @@ def api_shot(request: Request) -> Response:
 
 def api_calibration(request: Request) -> Response:
     return JSONResponse(_data(request, gallery_data.calibration, _name(request, "session")))
+
+
+# -- a calibration's pictures ---------------------------------------------------------------
+
+
+def _calibration_of(request: Request, workspace: Workspace):
+    """The calibration the path names, if it is the path's session's; else 404."""
+    try:
+        return gallery_data.calibration_record(workspace, _name(request, "session"),
+                                               request.path_params["calibration_id"])  # fmt: skip
+    except gallery_data.NotFound as error:
+        raise HTTPException(404, str(error)) from None
+
+
+def calibration_chart(request: Request) -> Response:
+    """The calibration's chart photograph with its matrix applied, tone-mapped, `w` pixels wide (default and
+    most CHART_MAX_WIDTH; never upscaled). Immutable: a calibration's matrix and image never change."""
+    try:
+        width = int(request.query_params.get("w", str(CHART_MAX_WIDTH)))
+    except ValueError:
+        raise HTTPException(400, "w: expected a whole number of pixels") from None
+    if not 8 <= width <= CHART_MAX_WIDTH:
+        raise HTTPException(400, f"w: expected 8 .. {CHART_MAX_WIDTH}")
+    with _open_workspace(request) as workspace:
+        stored = _calibration_of(request, workspace)
+        sha = workspace.images.get(stored.image_id).object_sha256
+        _object_file(workspace, sha)
+        etag = f'"calibration-{stored.id}-{sha}-w{width}"'
+        if _not_modified(request, etag):
+            return _unchanged(etag)
+        rgb = rgb_of(workspace.objects.get(sha))
+    png = calibrated_chart_png(rgb, stored.matrix, width, gallery_data.display_white(stored.report))
+    headers = {**_IMMUTABLE, "ETag": etag, "X-Content-Type-Options": "nosniff"}
+    return Response(png, media_type="image/png", headers=headers)
+
+
+def calibration_report(request: Request) -> Response:
+    """The report PNG the calibration names, only when it is a regular file in the workspace's reports/
+    (`gallery_data.calibration_report_file`); else 404. Revalidated by its size and modification time."""
+    with _open_workspace(request) as workspace:
+        stored = _calibration_of(request, workspace)
+        path = gallery_data.calibration_report_file(workspace, stored.report)
+    if path is None:
+        raise HTTPException(404, "this calibration's report PNG is not in the workspace's reports/")
+    status = path.stat()
+    etag = f'"calibration-{stored.id}-report-{status.st_size}-{status.st_mtime_ns}"'
+    headers = {"Cache-Control": "no-cache", "ETag": etag, "X-Content-Type-Options": "nosniff"}
+    if _not_modified(request, etag):
+        return Response(status_code=304, headers=headers)
+    return Response(path.read_bytes(), media_type="image/png", headers=headers)
 
 
 # -- images ---------------------------------------------------------------------------------

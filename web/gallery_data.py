@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 
-from catalog import ShotImage, StoredComparison, Workspace
+import numpy as np
+
+from catalog import ShotImage, StoredCalibration, StoredComparison, Workspace
 from configuration.vocabulary import METRIC_NAMES, METRICS, MODEL_NAMES, SPLITS
 
 PAGE_SIZE = 48
+# The metrics as the pages head their columns: label, which way is better, meaning (the vocabulary's), by name.
+METRIC_INFO = {name: {"label": m.label, "lower_is_better": m.lower_is_better, "meaning": m.meaning}
+               for name, m in METRICS.items()}  # fmt: skip
 
 
 class NotFound(LookupError):
@@ -67,7 +74,8 @@ def materials(workspace: Workspace, session: str) -> dict:
                 "parameters": fit.parameters, "created_at": fit.created_at,
             },
         })  # fmt: skip
-    return {"session": session, "models": models, "metrics": list(METRIC_NAMES), "materials": result}
+    return {"session": session, "models": models, "metrics": list(METRIC_NAMES), "metric_info": METRIC_INFO,
+            "materials": result}  # fmt: skip
 
 
 def configurations(workspace: Workspace, session: str, material: str, *, sort: str = "shot", model: str | None = None,
@@ -108,6 +116,7 @@ def configurations(workspace: Workspace, session: str, material: str, *, sort: s
         "session": session, "material": material, "models": models, "sort": sort, "model": model,
         "descending": descending, "split": split or None, "page": page, "pages": pages, "total": len(items),
         "items": items[(page - 1) * PAGE_SIZE : page * PAGE_SIZE], "metrics": list(METRIC_NAMES),
+        "metric_info": METRIC_INFO,
     }  # fmt: skip
 
 
@@ -128,21 +137,117 @@ def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
             "diffs": {"relative": c.relative_sha256, "false_colour": c.false_colour_sha256, "flip": c.flip_sha256},
             "metrics": c.metrics,
             "render": {"quality": c.quality, "spp": c.spp, "fit_id": c.fit_id, "aligned": c.aligned,
-                       "shift": [c.shift_y, c.shift_x], "pixels": c.pixels},
+                       "shift": [c.shift_y, c.shift_x], "pixels": c.pixels, "yarn_scale_px": c.yarn_scale_px},
         })  # fmt: skip
     return {
         "session": session, "shot_id": shot_id, "file": row.file, "material": row.material,
         "split": row.split, "width": row.width, "height": row.height,
         "configuration": row.configuration.to_dict(), "panes": panes, "metrics": list(METRIC_NAMES),
+        "metric_info": METRIC_INFO,
     }  # fmt: skip
 
 
-def calibration(workspace: Workspace, session: str) -> dict:
+# -- the calibration page -------------------------------------------------------------------------
+
+WORST_PATCHES = 3  # how many of the highest-ΔE00 patches the page marks
+_REPORT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\.png")
+_DETECTIONS = {"mcc": "OpenCV's MCC detector", "corners_px": "the manifest's chart.corners_px (placed by hand)"}
+
+
+def calibration_record(workspace: Workspace, session: str, calibration_id: int | None = None) -> StoredCalibration:
+    """The session's calibration `calibration_id` (None: its newest, the one applied); NotFound otherwise."""
     if session not in workspace.images.sessions():
         raise NotFound(f"no session {session!r}")
-    stored = workspace.calibrations.newest(session)
+    if calibration_id is None:
+        stored = workspace.calibrations.newest(session)
+    else:
+        stored = workspace.calibrations.get(calibration_id)
+        if stored is not None and all(r.shot_id != stored.shot_id for r in workspace.images.of_session(session)):
+            stored = None
     if stored is None:
-        raise NotFound(f"session {session!r} has no calibration")
+        what = "no calibration" if calibration_id is None else f"no calibration {calibration_id}"
+        raise NotFound(f"session {session!r} has {what}")
+    return stored
+
+
+def calibration_report_file(workspace: Workspace, report: dict) -> Path | None:
+    """The report PNG the calibration names, if it is a regular file (no symlink) directly inside the
+    workspace's reports/; else None. A workspace moved since keeps its reports: the name is looked up in
+    the current reports/ when the catalogue's path was a reports/ folder's."""
+    named = report.get("report_png")
+    if not isinstance(named, str) or not named:
+        return None
+    path = Path(named)
+    reports = workspace.root / "reports"
+    if not _REPORT_NAME.fullmatch(path.name) or reports.is_symlink() or not reports.is_dir():
+        return None
+    folder = reports.resolve()
+    candidates = [path] if path.is_absolute() else [workspace.root / path]
+    if path.parent.name == "reports":
+        candidates.append(reports / path.name)
+    for candidate in candidates:
+        if not candidate.is_symlink() and candidate.is_file() and candidate.resolve().parent == folder:
+            return candidate
+    return None
+
+
+def _display_hex(rgb, scale: float) -> str | None:
+    """Linear Rec.709 `rgb` over `scale` as an sRGB hex colour (clipped), or None."""
+    if rgb is None or not scale > 0:
+        return None
+    v = np.clip(np.asarray(rgb, dtype=float) / scale, 0.0, 1.0)
+    encoded = np.where(v <= 0.0031308, 12.92 * v, 1.055 * np.power(v, 1 / 2.4) - 0.055)
+    return "#" + "".join(f"{round(float(c) * 255):02x}" for c in encoded)
+
+
+def display_white(report: dict) -> float | None:
+    """The linear render RGB the page shows as white, as the report PNG does: the rendered anchor's brightest
+    channel over 0.95; None when the report has no patch colours (an older calibration)."""
+    patches = report.get("patches", [])
+    anchor = report.get("anchor_index")
+    anchor_rgb = patches[anchor].get("rendered_rgb") if isinstance(anchor, int) and 0 <= anchor < len(patches) else None
+    return 1.05 * max(anchor_rgb) if anchor_rgb and max(anchor_rgb) > 0 else None
+
+
+def _swatches(report: dict) -> list[dict]:
+    """Per patch, for the page: the calibrated photo's and the render's display colours (`display_white` as
+    white), its ΔE00, and its rank among the WORST_PATCHES highest (None beyond)."""
+    patches = report.get("patches", [])
+    scale = display_white(report) or 0.0
+    ranked = sorted((p for p in patches if p.get("delta_e") is not None), key=lambda p: -p["delta_e"])
+    worst = {p["index"]: rank + 1 for rank, p in enumerate(ranked[:WORST_PATCHES])}
+    return [{**p, "photo_colour": _display_hex(p.get("calibrated_rgb"), scale),
+             "render_colour": _display_hex(p.get("rendered_rgb"), scale), "worst": worst.get(p["index"])}
+            for p in patches]  # fmt: skip
+
+
+def _overlay(report: dict, width: int, height: int) -> dict | None:
+    """The detected patch quads as SVG polygons over the chart photograph (its pixel frame), or None."""
+    quads = report.get("quads")
+    if not quads:
+        return None
+    size = report.get("image_size") or [width, height]
+    by_index = {p["index"]: p for p in _swatches(report)}
+    polygons = []
+    for index, quad in enumerate(quads):
+        patch = by_index.get(index, {})
+        kind = "excluded" if patch.get("excluded") else ("worst" if patch.get("worst") else "fitted")
+        polygons.append({"index": index, "name": patch.get("name", str(index)), "kind": kind,
+                         "delta_e": patch.get("delta_e"), "points": " ".join(f"{x:.1f},{y:.1f}" for x, y in quad),
+                         "label_x": sum(x for x, _ in quad) / len(quad), "label_y": sum(y for _, y in quad) / len(quad)})  # fmt: skip
+    return {"width": size[0], "height": size[1], "polygons": polygons}
+
+
+def calibration(workspace: Workspace, session: str) -> dict:
+    """The session's newest calibration: its stored report, and what the page shows of it (the swatches with
+    the worst marked, the quads' overlay, the detection in words, whether the report PNG can be served)."""
+    stored = calibration_record(workspace, session)
     image = workspace.images.get(stored.image_id)
-    return {"session": session, "id": stored.id, "created_at": stored.created_at, "chart_image": image.object_sha256,
-            **stored.report}  # fmt: skip
+    report = stored.report
+    return {
+        "session": session, "id": stored.id, "created_at": stored.created_at, "chart_image": image.object_sha256,
+        "chart_width": image.width, "chart_height": image.height, "spp": stored.spp, **report,
+        "swatches": _swatches(report), "overlay": _overlay(report, image.width, image.height),
+        "detection_label": _DETECTIONS.get(report.get("detection"), report.get("detection")),
+        "report_available": calibration_report_file(workspace, report) is not None,
+    }  # fmt: skip

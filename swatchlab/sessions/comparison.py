@@ -3,25 +3,72 @@
 Metrics and error images come from `compare`; this job feeds them from the
 workspace, stores the calibrated photograph and the error images as objects,
 and one catalogue row per comparison. A render already compared under the same
-calibration (and alignment setting) is reported `unchanged`, not recomputed.
+calibration (and alignment setting) is reported `unchanged`, not recomputed
+(unless that comparison predates the yarn-scale metrics: it is made again, so
+an old workspace gains them on its next compare).
+
+The yarn-scale metrics (`compare.texture`) take one yarn period in pixels:
+`yarn_scale_px`, the material's yarn spacing over the camera's pixel footprint
+at the sample's centre.
 Each comparison is a `jobs.CompareJob` (by object reference), so it runs on
 any executor, as renders do; this process alone writes.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from catalog import ComparisonRecord, ShotRender, Workspace
+from configuration import Configuration
 from configuration.vocabulary import METRIC_NAMES
 from swatchlab.executors import DEFAULT_RETRIES, InProcess, JobFailed
 from swatchlab.jobs import CompareJob, run_compare_job
 from swatchlab.sessions.photos import session_matrix
 
+# The yarn period of a material with no preset to read it from (traced or scanned geometry alone): 0.3 mm, the
+# median of the presets' yarn spacings (0.12 mm silk .. 0.6 mm fleece; cotton's and velvet's).
+FALLBACK_YARN_SPACING_M = 0.3e-3
+
 
 class CompareJobError(ValueError):
     """The session cannot be compared as asked; the message says why and what to do."""
+
+
+def yarn_spacing_m(preset_name: str | None) -> float:
+    """The yarn period of a material, in metres: its preset's weave's yarn spacing
+    (`render_backend.geometry.fabric_presets`), the procedural fabric it renders with; for traced or scanned
+    geometry, the preset it names for its parameters (the nearest description of its weave there is), and
+    `FALLBACK_YARN_SPACING_M` when it names none."""
+    from render_backend.geometry.fabric_presets import preset
+
+    return preset(preset_name).weave.yarn_spacing_m if preset_name else FALLBACK_YARN_SPACING_M
+
+
+def pixel_footprint_m(configuration: Configuration, width: int) -> float:
+    """The width one pixel sees at the sample's centre (the origin), across the line of sight: distance x
+    2 tan(fov / 2) / width, the field of view horizontal. Along a tilted sample's slope a pixel sees more (by
+    1 / cos of the tilt), so a yarn spans fewer pixels there; the yarn scale takes the larger count (it
+    averages the fibers away along both axes, and its spectrum band then reaches down to either period)."""
+    camera = configuration.camera
+    distance = math.dist(camera.position, (0.0, 0.0, 0.0))
+    return distance * 2.0 * math.tan(math.radians(camera.fov_deg) / 2.0) / width
+
+
+def yarn_scale_px(configuration: Configuration, width: int, spacing_m: float) -> float:
+    """One yarn period in pixels of an image `width` pixels wide: `spacing_m` over the pixel footprint."""
+    return spacing_m / pixel_footprint_m(configuration, width)
+
+
+def _material_presets(manifest_text: str) -> dict[str, str | None]:
+    """Each material's preset name as the session's manifest gives it. Read from the catalogued text (the
+    manifest was validated at ingest), not parsed again: that would look for the session's files, and a
+    comparison needs none of them."""
+    import tomllib
+
+    tables = tomllib.loads(manifest_text).get("materials", {})
+    return {name: table.get("preset") for name, table in tables.items() if isinstance(table, dict)}
 
 
 @dataclass(frozen=True)
@@ -40,9 +87,11 @@ def compare_session(workspace: Workspace, session_name: str, settings: CompareSe
     None); returns the comparisons (compared, unchanged, or failed with its error) and their aggregates
     (`aggregate`). Only this process writes the catalogue and the store, each comparison as it arrives."""
     align, uncalibrated = settings.align, settings.uncalibrated
-    if workspace.images.newest_manifest(session_name) is None:
+    manifest = workspace.images.newest_manifest(session_name)
+    if manifest is None:
         known = ", ".join(workspace.images.sessions()) or "none yet"
         raise CompareJobError(f"no session {session_name!r} in {workspace.root} (sessions: {known})")
+    presets = _material_presets(manifest.text)
     try:
         calibration_id, matrix = session_matrix(workspace, session_name, uncalibrated=uncalibrated)
     except ValueError as error:
@@ -57,12 +106,14 @@ def compare_session(workspace: Workspace, session_name: str, settings: CompareSe
     comparison_ids: list[int] = []
 
     def finish(index: int, item: ShotRender, status: str, found=None, error: str | None = None) -> None:
-        """Report one render's comparison; `found`: its stored comparison or the record just stored."""
-        metrics = {name: getattr(found, name) if found else None for name in METRIC_NAMES}
+        """Report one render's comparison; `found`: its stored comparison or the record just stored (a NaN
+        metric reported as None, as the catalogue stores it)."""
+        metrics = {name: _as_stored(getattr(found, name)) if found else None for name in METRIC_NAMES}
         results[index] = {"file": item.file, "material": item.material, "split": item.split,
                           "model": item.render.model, "status": status, "render": item.render.object_sha256,
                           "shift": [found.shift_y, found.shift_x] if found else None,
-                          "pixels": found.pixels if found else None, **metrics}  # fmt: skip
+                          "pixels": found.pixels if found else None,
+                          "yarn_scale_px": found.yarn_scale_px if found else None, **metrics}  # fmt: skip
         if error:
             results[index]["error"] = error
         if on_progress:
@@ -71,15 +122,17 @@ def compare_session(workspace: Workspace, session_name: str, settings: CompareSe
     pending, jobs = [], []
     for index, item in enumerate(renders):
         found = workspace.comparisons.find(item.render.id, calibration_id, align)
-        if found is not None:
+        if found is not None and found.yarn_scale_px is not None:  # None: made before the yarn-scale metrics
             comparison_ids.append(found.id)
             finish(index, item, "unchanged", found)
             continue
         image = images[item.render.image_id]
+        scale = yarn_scale_px(item.configuration, item.render.width, yarn_spacing_m(presets.get(item.material)))
         jobs.append(CompareJob(objects=str(workspace.objects.root), photo=image.object_sha256,
                                clipped=image.mask_sha256, render=item.render.object_sha256,
                                matrix=None if matrix is None else tuple(map(tuple, matrix.tolist())),
-                               configuration=item.configuration, align=align, label=item.file))  # fmt: skip
+                               configuration=item.configuration, align=align, yarn_scale_px=scale,
+                               label=item.file))  # fmt: skip
         pending.append(index)
     own = executor is None
     executor = executor or InProcess()
@@ -88,7 +141,8 @@ def compare_session(workspace: Workspace, session_name: str, settings: CompareSe
             index = pending[job_index]
             item = renders[index]
             if isinstance(result, JobFailed):
-                finish(index, item, "failed", None, f"{result.error} (after {result.attempts} attempts)")
+                attempts = f"{result.attempts} attempt{'s' if result.attempts != 1 else ''}"
+                finish(index, item, "failed", None, f"{result.error} (after {attempts})")
                 continue
             objects = {"photo": workspace.objects.put({"RGB": result.photo})}
             objects.update({name: workspace.objects.put({"RGB": image}) for name, image in result.maps.items()})
@@ -112,8 +166,14 @@ def comparison_record(item: ShotRender, result, *, calibration_id: int | None, a
         shift_y=result.shift[0], shift_x=result.shift[1], rmse=metrics["rmse"], relative_mse=metrics["relative_mse"],
         relative_epsilon=metrics["relative_epsilon"], ssim=metrics["ssim"], ssim_exposure=metrics["ssim_exposure"],
         flip=metrics["flip"], delta_e=metrics["delta_e_mean_colour"], pixels=metrics["pixels"],
-        seconds=result.seconds,
+        seconds=result.seconds, yarn_scale_px=metrics["yarn_scale_px"], yarn_scale_error=metrics["yarn_scale_error"],
+        histogram_distance=metrics["histogram_distance"], spectrum_distance=metrics["spectrum_distance"],
     )  # fmt: skip
+
+
+def _as_stored(value):
+    """A metric as the catalogue keeps it: NaN (undefined) is NULL, None."""
+    return None if isinstance(value, float) and math.isnan(value) else value
 
 
 def aggregate(workspace: Workspace, comparison_ids: list[int]) -> list[dict]:

@@ -1,0 +1,282 @@
+"""compare.texture: the metrics at the scale a procedural fabric can match, on synthetic arrays with known answers,
+and the ranking that matters: a render of the truth on another placement of its fibers scores clearly better than a
+wrong model on the same placement, where the pixel metrics hardly tell the two apart."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter
+
+from compare import MetricInputError, compare_images
+from compare.texture import (
+    contrast_periodogram,
+    histogram_distance,
+    luminance,
+    radial_power_spectrum,
+    spectrum_bands,
+    spectrum_distance,
+    yarn_scale_error,
+    yarn_scale_lowpass,
+)
+
+TINT = np.array([1.0, 0.8, 0.6])
+PERIOD = 24  # the synthetic textures' period in pixels (it divides both sides)
+
+
+def texture(seed=1, period=PERIOD, shape=(72, 96), contrast=0.3) -> np.ndarray:
+    """A periodic texture with a broad spectrum (a smoothed random tile, repeated), linear RGB about 0.1."""
+    tile = gaussian_filter(np.random.default_rng(seed).standard_normal((period, period)), 1.0, mode="wrap")
+    reps = (math.ceil(shape[0] / period), math.ceil(shape[1] / period))
+    lum = np.tile(0.1 * (1 + contrast * tile / tile.std()), reps)[: shape[0], : shape[1]]
+    return lum[..., None] * TINT
+
+
+def everywhere(image) -> np.ndarray:
+    return np.ones(image.shape[:2], bool)
+
+
+def holed(image) -> np.ndarray:
+    usable = everywhere(image)
+    usable[:, :20] = False  # outside the sample region
+    usable[40:46, 50:58] = False  # a clipped highlight
+    return usable
+
+
+def test_a_shifted_texture_scores_as_the_texture_itself():
+    photo = texture()
+    render = np.roll(photo, (5, 7), axis=(0, 1))  # the same texture, its fibers elsewhere
+    usable = everywhere(photo)
+    assert histogram_distance(photo, render, usable) == pytest.approx(0.0, abs=1e-12)
+    assert spectrum_distance(photo, render, usable, scale_px=8) < 0.01
+    assert yarn_scale_error(photo, render, usable, scale_px=PERIOD) < 0.02  # averaged over one period
+    # A pixel-by-pixel comparison sees a different image.
+    metrics, _ = compare_images(photo, render, usable)
+    assert metrics.rmse / 0.1 > 0.3 and metrics.ssim < 0.5
+    # A window cut to the usable pixels, with a hole the window tapers towards: a finite window of a line spectrum
+    # depends a little on the phase (measured 0.074: the contrast of a 7% brighter texture), far under ln 2.
+    assert spectrum_distance(photo, render, holed(photo), scale_px=8) < 0.1
+
+
+def test_brightness_is_seen_by_the_yarn_scale_and_the_histogram_not_by_the_spectrum():
+    photo = texture()
+    usable = holed(photo)
+    assert yarn_scale_error(photo, 1.1 * photo, usable, scale_px=8) == pytest.approx(0.1, rel=1e-9)
+    assert histogram_distance(photo, 1.1 * photo, usable) == pytest.approx(0.1, rel=1e-9)
+    assert spectrum_distance(photo, 1.1 * photo, usable, scale_px=8) == pytest.approx(0.0, abs=1e-9)
+    assert yarn_scale_error(photo, np.zeros_like(photo), usable, scale_px=8) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("k", [0.5, 2.0])
+def test_a_contrast_change_is_seen_by_the_spectrum_and_the_histogram(k):
+    photo = texture()
+    usable = holed(photo)
+    mean = photo[usable].mean(axis=0)
+    render = mean + k * (photo - mean)  # the same mean, k times the texture's contrast
+    assert spectrum_distance(photo, render, usable, scale_px=8) == pytest.approx(abs(math.log(k)), abs=1e-3)
+    lum = luminance(photo)[usable]
+    expected = abs(1 - k) * np.mean(np.abs(lum - lum.mean())) / lum.mean()  # a monotone map keeps the order
+    assert histogram_distance(photo, render, usable) == pytest.approx(expected, rel=1e-9)
+    # At the yarn scale the mean is what is left, and it did not change.
+    assert yarn_scale_error(photo, render, usable, scale_px=PERIOD) < 0.03
+
+
+def weave(period: float, seed: int, shape=(72, 96)) -> np.ndarray:
+    """Yarns of `period` pixels both ways (bright crossings), with a little pixel noise: a line spectrum at the
+    yarn frequency and its diagonal, over a flat floor."""
+    y, x = np.mgrid[0 : shape[0], 0 : shape[1]]
+    lum = 0.1 * (1 + 0.5 * np.sin(np.pi * x / period) ** 2 * np.sin(np.pi * y / period) ** 2)
+    noise = 0.01 * np.random.default_rng(seed).random(shape)
+    return (lum + noise)[..., None] * TINT
+
+
+def test_a_weave_of_another_period_is_seen_by_the_spectrum():
+    photo = weave(8, seed=1)
+    usable = everywhere(photo)
+    assert spectrum_distance(photo, np.roll(weave(8, seed=2), 3, axis=1), usable, scale_px=8) < 0.15
+    assert spectrum_distance(photo, weave(12, seed=2), usable, scale_px=8) > 1.0
+    assert spectrum_distance(photo, weave(5, seed=2), usable, scale_px=8) > 1.0
+
+
+def test_the_histogram_distance_is_the_wasserstein_distance():
+    from scipy.stats import wasserstein_distance
+
+    photo = texture()
+    render = photo * (1 + 0.3 * np.random.default_rng(3).standard_normal(photo.shape)) + 0.01
+    usable = holed(photo)
+    mean = luminance(photo)[usable].mean()
+    expected = wasserstein_distance(luminance(photo)[usable] / mean, luminance(render)[usable] / mean)
+    assert histogram_distance(photo, render, usable) == pytest.approx(expected, rel=1e-9)
+
+
+def test_the_lowpass_is_a_normalised_convolution_over_the_usable_pixels():
+    flat = np.full((48, 64, 3), 0.3)
+    usable = holed(flat)
+    # A constant stays constant up to the mask's edges: unusable pixels do not darken their neighbours.
+    np.testing.assert_allclose(yarn_scale_lowpass(flat, usable, scale_px=5)[usable], 0.3, rtol=1e-12)
+    # One yarn period, the Gaussian's standard deviation, is averaged away (exp(-2 pi^2) of it is left).
+    x = np.arange(96)
+    wave = np.tile(np.sin(2 * np.pi * x / 8), (72, 1))
+    assert np.abs(yarn_scale_lowpass(wave, np.ones((72, 96), bool), scale_px=8)[20:50, 40:60]).max() < 1e-5
+
+
+def test_the_spectrum_is_a_periodogram_of_the_contrast_averaged_over_rings():
+    photo = texture()
+    usable = everywhere(photo)
+    radius, power = contrast_periodogram(photo, usable)
+    # Parseval: the power sums (over the window's pixels) to the Hann-windowed contrast's mean square.
+    lum = luminance(photo)
+    hann = np.outer(np.hanning(72), np.hanning(96))
+    contrast = (lum / lum.mean() - 1) * hann
+    assert power.sum() / power.size == pytest.approx(np.sum(contrast**2) / np.sum(hann**2), rel=1e-9)
+    # Rings of one FFT sample's width, k / N, up to the Nyquist; each the mean of its samples.
+    frequencies, rings = radial_power_spectrum(photo, usable)
+    assert frequencies[0] == 0 and frequencies[-1] == pytest.approx(0.5) and len(frequencies) == 37
+    ring = np.rint(radius * 72).astype(int)
+    assert rings[10] == pytest.approx(power[ring == 10].mean(), rel=1e-12)
+    edges = spectrum_bands(8, 72)
+    assert edges[0] == pytest.approx(1 / 16) and edges[-1] == pytest.approx(0.5) and len(edges) == 7  # 3 octaves
+    # No band above a yarn of about a pixel: nothing to compare.
+    assert spectrum_bands(1.1, 72) is None and math.isnan(spectrum_distance(photo, photo, usable, scale_px=1.1))
+    # A render with no texture at all is far off, not infinite.
+    flat = np.broadcast_to(photo[usable].mean(axis=0), photo.shape)
+    assert 5 < spectrum_distance(photo, flat, usable, scale_px=8) < 20
+
+
+def test_the_mask_is_respected():
+    photo = texture()
+    render = np.roll(photo, 3, axis=1) * 0.9
+    usable = holed(photo)
+    wrong = render.copy()
+    wrong[~usable] = 50.0  # however wrong the unusable pixels are, they do not count
+    for metric in (histogram_distance, lambda *a: yarn_scale_error(*a, scale_px=6),
+                   lambda *a: spectrum_distance(*a, scale_px=6)):  # fmt: skip
+        assert metric(photo, wrong, usable) == metric(photo, render, usable)
+    photo_wrong = photo.copy()
+    photo_wrong[~usable] = 0.0
+    assert histogram_distance(photo_wrong, render, usable) == histogram_distance(photo, render, usable)
+
+
+def test_bad_input_is_refused():
+    photo = texture()
+    usable = everywhere(photo)
+    with pytest.raises(MetricInputError, match="differ in size"):
+        histogram_distance(photo, photo[:, :-1], usable[:, :-1])
+    nan = photo.copy()
+    nan[0, 0, 0] = np.nan
+    with pytest.raises(MetricInputError, match="non-finite"):
+        spectrum_distance(photo, nan, usable, scale_px=8)
+    with pytest.raises(MetricInputError, match="no usable pixel"):
+        yarn_scale_error(photo, photo, np.zeros_like(usable), scale_px=8)
+    with pytest.raises(MetricInputError, match="usable mask"):
+        histogram_distance(photo, photo, usable[:-1])
+    with pytest.raises(MetricInputError, match="H x W x 3"):
+        histogram_distance(photo[..., 0], photo[..., 0], usable)
+    for scale in (0, -1.0, math.nan, math.inf, "wide"):
+        with pytest.raises(MetricInputError, match="yarn scale"):
+            yarn_scale_error(photo, photo, usable, scale_px=scale)
+        with pytest.raises(MetricInputError, match="yarn scale"):
+            compare_images(photo, photo, usable, yarn_scale_px=scale)
+    with pytest.raises(MetricInputError, match="mean luminance"):
+        histogram_distance(np.zeros_like(photo), photo, usable)
+
+
+def test_compare_images_computes_them_with_a_yarn_scale():
+    photo = texture()
+    usable = holed(photo)
+    render = 0.9 * np.roll(photo, 2, axis=0)
+    metrics, _ = compare_images(photo, render, usable, yarn_scale_px=8)
+    assert metrics.yarn_scale_px == 8.0
+    assert metrics.yarn_scale_error == yarn_scale_error(photo, render, usable, scale_px=8)
+    assert metrics.histogram_distance == histogram_distance(photo, render, usable)
+    assert metrics.spectrum_distance == spectrum_distance(photo, render, usable, scale_px=8)
+    plain, _ = compare_images(photo, render, usable)
+    assert plain.yarn_scale_px is None and plain.yarn_scale_error is None and plain.spectrum_distance is None
+    assert plain.histogram_distance == metrics.histogram_distance
+    # A black photograph has nothing to normalise by: the texture metrics are NaN (stored as missing).
+    black, _ = compare_images(np.zeros_like(photo), render, usable, yarn_scale_px=8)
+    assert all(math.isnan(v) for v in (black.yarn_scale_error, black.histogram_distance, black.spectrum_distance))
+
+
+def test_the_stage_derives_the_yarn_scale_from_the_weave_and_the_camera():
+    from configuration import Camera, Configuration, Light, SamplePlacement, Spectrum
+    from swatchlab.sessions.comparison import (
+        FALLBACK_YARN_SPACING_M,
+        _material_presets,
+        pixel_footprint_m,
+        yarn_scale_px,
+        yarn_spacing_m,
+    )
+
+    assert yarn_spacing_m("silk") == pytest.approx(0.12e-3) and yarn_spacing_m("fleece") == pytest.approx(0.6e-3)
+    assert yarn_spacing_m(None) == FALLBACK_YARN_SPACING_M == 0.3e-3  # traced or scanned, no preset named
+    # 0.5 m from the sample's centre, 2 tan(5 deg) of it across 100 pixels: 0.875 mm a pixel.
+    camera = Camera((0.0, -0.3, 0.4), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 10.0)
+    configuration = Configuration(camera, Light((0.0, 0.0, 1.0), Spectrum("d65"), 1.0), SamplePlacement((0.05, 0.05)))
+    assert pixel_footprint_m(configuration, 100) == pytest.approx(0.5 * 2 * math.tan(math.radians(5)) / 100)
+    assert yarn_scale_px(configuration, 1000, 0.3e-3) == pytest.approx(0.3e-3 / 8.7489e-5, rel=1e-4)
+    manifest = '[materials.a]\npreset = "silk"\n[materials.b]\ngeometry = "b.txt"\n'
+    assert _material_presets(manifest) == {"a": "silk", "b": None}
+
+
+# -- the ranking that matters --------------------------------------------------------------------------------------
+
+PIXEL_METRICS = ("rmse", "relative_mse", "ssim", "flip")
+TEXTURE_METRICS = ("yarn_scale_error", "histogram_distance", "spectrum_distance", "delta_e_mean_colour")
+
+
+def wrong_model(truth: dict) -> dict:
+    """Albedos halved, lobe widths doubled, clamped to the fiber parameters' domain."""
+    from configuration import FIBER_PARAMETER_DOMAIN
+
+    def clamp(name, value):
+        low, high, _ = FIBER_PARAMETER_DOMAIN[name]
+        return min(max(value, low), high)
+
+    return {name: tuple(clamp(name, 0.5 * c) for c in value) if isinstance(value, tuple) else clamp(name, 2 * value)
+            for name, value in truth.items()}  # fmt: skip
+
+
+def separation(name: str, truth: float, wrong: float) -> float:
+    """How many times worse the wrong model scores (SSIM by its dissimilarity, 1 - SSIM)."""
+    if name == "ssim":
+        return (1 - wrong) / (1 - truth)
+    return wrong / truth
+
+
+@pytest.mark.slow  # three renders, about 10 s on 2 cores
+def test_the_truth_on_another_placement_of_its_fibers_beats_a_wrong_model():
+    """A "photograph": the fiber model with known parameters on the cotton weave, geometry seed 1. The truth at
+    geometry seed 2 (its fibers elsewhere in the yarns: the best any procedural model can do) against a wrong model
+    at seed 2, lit at a grazing angle. Each new metric (and the mean colour's ΔE00) must rank them clearly; the
+    pixel metrics compare two placements of fibers, and separate them far less, or the wrong way round."""
+    from configuration.sample_region import sample_region_mask
+    from fit.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
+    from render_backend.render import render
+    from render_backend.settings import RenderSettings
+    from swatchlab.sessions.comparison import yarn_scale_px, yarn_spacing_m
+
+    resolution = (96, 72)
+    configuration = apparatus_configuration(60, 90, 20, fov_deg=3.0)
+    scale = yarn_scale_px(configuration, resolution[0], yarn_spacing_m("cotton"))
+    assert 6 < scale < 8  # 0.3 mm yarns, 44 um pixels
+    usable = sample_region_mask(configuration, resolution)
+    truth, wrong = dict(KNOWN_PARAMETERS), wrong_model(KNOWN_PARAMETERS)
+
+    def image(parameters, geometry_seed, seed):
+        settings = RenderSettings("preview", spp=64, seed=seed, geometry_seed=geometry_seed)
+        result = render(configuration, "fiber", parameters, settings, resolution=resolution, fabric="cotton")
+        return result.image.astype(np.float64)
+
+    photo = image(truth, 1, 11)
+    scores = {name: compare_images(photo, image(parameters, 2, seed), usable, yarn_scale_px=scale)[0]
+              for name, parameters, seed in (("truth", truth, 12), ("wrong", wrong, 13))}  # fmt: skip
+    ratios = {}
+    print(f"\nyarn scale {scale:.2f} px; metric: truth at another seed, wrong model (x worse)")
+    for name in PIXEL_METRICS + TEXTURE_METRICS:
+        a, b = getattr(scores["truth"], name), getattr(scores["wrong"], name)
+        ratios[name] = separation(name, a, b)
+        print(f"  {name:20s} {a:8.4f} {b:8.4f}  (x{ratios[name]:.2f})")
+    for name in TEXTURE_METRICS:
+        assert ratios[name] > 2.0, (name, ratios[name])
+    assert max(ratios[name] for name in PIXEL_METRICS) < min(ratios[name] for name in TEXTURE_METRICS)
