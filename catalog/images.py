@@ -6,11 +6,11 @@ import json
 from dataclasses import asdict
 
 from catalog.database import NEWEST_MANIFEST, Database, utc_now
-from catalog.records import ImageRecord, ShotImage, StoredImage, StoredManifest
+from catalog.records import IMAGE_COLUMNS, IMAGE_OBJECTS, ImageRecord, ShotImage, StoredImage, StoredManifest
 
 # An image version under a file name of a session, under any manifest version (parameters: session id, file).
 _IMAGES_OF_FILE = (
-    "SELECT images.* FROM images JOIN shots ON images.shot_id = shots.id"
+    f"SELECT {IMAGE_COLUMNS} FROM images {IMAGE_OBJECTS} JOIN shots ON images.shot_id = shots.id"
     " JOIN manifests ON shots.manifest_id = manifests.id WHERE manifests.session_id = ? AND shots.file = ?"
 )
 
@@ -91,13 +91,13 @@ class Images:
 
     def get(self, image_id: int) -> StoredImage | None:
         """One ingested image version, or None."""
-        row = self.database.one("SELECT * FROM images WHERE id = ?", (image_id,))
+        row = self.database.one(f"SELECT {IMAGE_COLUMNS} FROM images {IMAGE_OBJECTS} WHERE images.id = ?", (image_id,))
         return None if row is None else StoredImage.from_row(row)
 
     def find(self, shot_id: int, raw_sha256: str, recipe: dict) -> StoredImage | None:
         """The image of this shot made from these raw bytes with this recipe, if any."""
         row = self.database.one(
-            "SELECT * FROM images WHERE shot_id = ? AND raw_sha256 = ? AND recipe = ?",
+            f"SELECT {IMAGE_COLUMNS} FROM images {IMAGE_OBJECTS} WHERE shot_id = ? AND raw_sha256 = ? AND recipe = ?",
             (shot_id, raw_sha256, json.dumps(recipe, sort_keys=True)),
         )
         return None if row is None else StoredImage.from_row(row)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import sqlite3
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -23,6 +23,15 @@ COMPARISON_IMAGES: tuple[str, ...] = ("photo", *ERROR_IMAGES)
 def _from_row(cls, row: sqlite3.Row, **decoded: Any):
     """A `cls` of `row`'s columns of the same names, with `decoded` ones given instead."""
     return cls(**{f.name: decoded[f.name] if f.name in decoded else row[f.name] for f in fields(cls)})
+
+
+class _FromRow:
+    """A read record built from a row's columns of the same names (a record with JSON columns decodes them
+    in its own `from_row`)."""
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row):
+        return _from_row(cls, row)
 
 
 def decode_configuration(text: str) -> Configuration | None:
@@ -149,11 +158,24 @@ class ComparisonRecord:
         return {name: getattr(self, name) for name in METRIC_NAMES}
 
 
+@dataclass(frozen=True, kw_only=True)
+class _Stored:
+    """A read record that is the write record it was stored from (`RECORD`), plus its id and time."""
+
+    RECORD: ClassVar[type]
+    id: int
+    created_at: str
+
+    def as_record(self, **changes: Any):
+        """The `RECORD` to catalogue this again (the same objects for another shot), with `changes`."""
+        return self.RECORD(**{**{f.name: getattr(self, f.name) for f in fields(self.RECORD)}, **changes})
+
+
 # -- reads ---------------------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
-class StoredManifest:
+class StoredManifest(_FromRow):
     """One version of a session's manifest: its text and the folder its files were read from."""
 
     id: int
@@ -163,36 +185,26 @@ class StoredManifest:
     text: str
     created_at: str
 
-    @classmethod
-    def from_row(cls, row: sqlite3.Row) -> StoredManifest:
-        return _from_row(cls, row)
 
 
-@dataclass(frozen=True)
-class StoredImage:
-    """One ingested image version (`recipe` decoded)."""
+@dataclass(frozen=True, kw_only=True)
+class StoredImage(_Stored, ImageRecord):
+    """One ingested image version: the record it was written from (`recipe` decoded, the objects' sizes as the
+    catalogue holds them), with its id and time."""
 
-    id: int
-    shot_id: int
-    raw_sha256: str
-    raw_bytes: int
-    recipe: dict
-    object_sha256: str
-    mask_sha256: str | None
-    width: int
-    height: int
-    iso: float
-    exposure_s: float
-    f_number: float
-    scale: float
-    clipped_fraction: float
-    dark_image_id: int | None
-    seconds: float
-    created_at: str
+    RECORD = ImageRecord
 
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> StoredImage:
+        """From a row of `images.*` with its objects' sizes (`IMAGE_COLUMNS`)."""
         return _from_row(cls, row, recipe=json.loads(row["recipe"]))
+
+
+
+# What a read of images selects: every column, and its objects' sizes (joined from `objects`; no mask: 0).
+IMAGE_COLUMNS = "images.*, image_object.bytes AS object_bytes, COALESCE(mask_object.bytes, 0) AS mask_bytes"
+IMAGE_OBJECTS = ("JOIN objects AS image_object ON image_object.sha256 = images.object_sha256"
+                 " LEFT JOIN objects AS mask_object ON mask_object.sha256 = images.mask_sha256")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -221,21 +233,17 @@ class ShotImage:
 
 
 @dataclass(frozen=True, kw_only=True)
-class StoredRender(RenderRecord):
+class StoredRender(_Stored, RenderRecord):
     """One catalogued render: the record it was written from (`parameters` decoded, `object_bytes` its
     object's size as the catalogue holds it), with its id and time."""
 
-    id: int
-    created_at: str
+    RECORD = RenderRecord
 
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> StoredRender:
         """From a row of `renders.*` with the object's size as `object_bytes` (`RENDER_COLUMNS`)."""
         return _from_row(cls, row, parameters=json.loads(row["parameters"]))
 
-    def as_record(self, **changes: Any) -> RenderRecord:
-        """This render as a record to catalogue again (the same object for another shot), with `changes`."""
-        return RenderRecord(**{**{f.name: getattr(self, f.name) for f in fields(RenderRecord)}, **changes})
 
 
 # What a read of renders selects: every column, and its object's size (joined from `objects`).
@@ -312,7 +320,7 @@ class StoredFit:
 
 
 @dataclass(frozen=True)
-class StoredEvaluation:
+class StoredEvaluation(_FromRow):
     """A fit's error on one shot, with the shot's file and the evaluation render's object."""
 
     id: int
@@ -326,9 +334,6 @@ class StoredEvaluation:
     file: str
     render_sha256: str
 
-    @classmethod
-    def from_row(cls, row: sqlite3.Row) -> StoredEvaluation:
-        return _from_row(cls, row)
 
 
 @dataclass(frozen=True)

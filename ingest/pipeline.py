@@ -349,26 +349,7 @@ def _record(
     if mine is None:
         if result.already_known:
             # Same bytes and recipe under an earlier version of the manifest: link that image to this shot.
-            source = same[0]
-            record = ImageRecord(
-                shot_id=shot_id,
-                raw_sha256=result.raw_sha256,
-                raw_bytes=result.raw_bytes,
-                recipe=result.recipe,
-                object_sha256=source.object_sha256,
-                object_bytes=0,
-                mask_sha256=source.mask_sha256,
-                mask_bytes=0,
-                width=source.width,
-                height=source.height,
-                iso=source.iso,
-                exposure_s=source.exposure_s,
-                f_number=source.f_number,
-                scale=source.scale,
-                clipped_fraction=source.clipped_fraction,
-                dark_image_id=source.dark_image_id,
-                seconds=source.seconds,
-            )
+            record = same[0].as_record(shot_id=shot_id, raw_bytes=result.raw_bytes, recipe=result.recipe)
         else:
             status = "ingested"
             record = ImageRecord(

@@ -45,6 +45,16 @@ class RunOn:
     scheduler: str | None = None
     retries: int = DEFAULT_RETRIES
 
+    def executor(self, command: str):
+        """The executor these options ask for, or None after printing why it cannot start (`command: ...`)."""
+        from swatchlab.executors import executor_for
+
+        try:
+            return executor_for(self.jobs, self.scheduler)
+        except (RuntimeError, ValueError) as error:
+            print(f"{command}: {error}", file=sys.stderr)
+            return None
+
 
 def _table(rows: list[list[str]], header: list[str]) -> str:
     widths = [max(len(str(row[i])) for row in [header, *rows]) for i in range(len(header))]
@@ -140,7 +150,6 @@ def _render_stage(workspace: Workspace, session: str, model: str, settings: Rend
     says, on the executor `run_on` asks for; prints the table unless `as_json`."""
     from render_backend.mitsuba_setup import RenderSetupError
     from render_backend.models.registry import MODELS
-    from swatchlab.executors import executor_for
     from swatchlab.sessions.rendering import RenderJobError, outcomes_to_dict, render_session
 
     models = list(MODELS) if model == "all" else [model]
@@ -151,10 +160,8 @@ def _render_stage(workspace: Workspace, session: str, model: str, settings: Rend
         skipped.append({"file": file, "why": why})
         bar.update(1)
 
-    try:
-        executor = executor_for(run_on.jobs, run_on.scheduler)
-    except (RuntimeError, ValueError) as error:
-        print(f"render: {error}", file=sys.stderr)
+    executor = run_on.executor("render")
+    if executor is None:
         return EXIT_SOME_FAILED, None
     try:
         with tqdm(total=total, unit="render", desc=f"render {model}", file=sys.stderr, disable=None) as bar:
@@ -278,14 +285,11 @@ def _fit_stage(workspace: Workspace, session: str, material: str, settings: FitS
 def _compare_stage(workspace: Workspace, session: str, settings: CompareSettings, run_on: RunOn, as_json: bool):
     """(exit status, the JSON report or None); prints per-shot and aggregate tables unless `as_json`."""
     from compare import MetricInputError
-    from swatchlab.executors import executor_for
     from swatchlab.sessions.comparison import CompareJobError, compare_session
 
     total = len(workspace.renders.of_session(session))
-    try:
-        executor = executor_for(run_on.jobs, run_on.scheduler)
-    except (RuntimeError, ValueError) as error:
-        print(f"compare: {error}", file=sys.stderr)
+    executor = run_on.executor("compare")
+    if executor is None:
         return EXIT_SOME_FAILED, None
     try:
         with tqdm(total=total, unit="render", desc="compare", file=sys.stderr, disable=None) as bar:
