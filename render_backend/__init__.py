@@ -1,8 +1,5 @@
-"""Rendering: the fiber model's numerics, Mitsuba variant choice and scenes (Mitsuba imported lazily).
+"""Rendering: Mitsuba variant choice, the plugins, fabric geometry, the appearance models, scenes and renders
+(Mitsuba imported lazily; importing the package imports nothing else, so the command line starts fast).
 
 Never imports the catalogue: render jobs must run on remote workers.
 """
-
-from render_backend.plugins.normalized_gaussian import gaussian_normalization, normalized_gaussian
-
-__all__ = ["gaussian_normalization", "normalized_gaussian"]

@@ -84,7 +84,7 @@ def render(
 
     With `settings.target_noise` (relative RMS noise of the sample region, e.g. 0.02) it renders in rounds
     until the estimate from the two independent halves is at or below it, or `settings.max_spp` (default
-    `settings.TARGET_NOISE_MAX_SPP`, the module's) or `settings.max_seconds` is reached; `settings.spp` is
+    `render_backend.settings.TARGET_NOISE_MAX_SPP`) or `settings.max_seconds` is reached; `settings.spp` is
     then the first round's. The result records the noise and spp it reached."""
     from render_backend.mitsuba_setup import load_mitsuba
     from render_backend.models.registry import MODELS, appearance_model

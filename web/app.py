@@ -43,7 +43,7 @@ from starlette.responses import HTMLResponse, JSONResponse, Response
 from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
-from catalog import Workspace
+from catalog import ObjectStore, Workspace
 from configuration.vocabulary import DISPLAY_REFERRED_IMAGES, ERROR_IMAGES
 from web import gallery_data
 from web.images import (
@@ -144,9 +144,10 @@ def _templates() -> Environment:
 
 
 def _render_thumbnail(root: Path, sha: str, width: int, display: bool) -> bytes:
-    """The PNG thumbnail of object `sha` (which the caller has checked with `_object_file`)."""
-    with Workspace(root, read_only=True) as workspace:
-        return thumbnail_png(rgb_of(workspace.objects.get(sha)), width, display_referred=display)
+    """The PNG thumbnail of object `sha` (which the caller has checked with `_object_file`): read from the
+    store alone, no second catalogue connection."""
+    store = ObjectStore(root / "objects", create=False)
+    return thumbnail_png(rgb_of(store.get(sha)), width, display_referred=display)
 
 
 # -- helpers --------------------------------------------------------------------------------
