@@ -1,29 +1,32 @@
 """Speed against accuracy, measured: error against wall time for every dial a user can turn.
 
-    python benchmarks/trade_curves.py [--width 32] [--out benchmarks/out]
+    python benchmarks/trade_curves.py [--width 32] [--dials presets density] [--out benchmarks/out]
 
-One configuration (cotton, camera at 60 deg, light at 30 deg), the known fiber
+One configuration (camera at 60 deg, light at 30 deg), the known fiber
 parameters, and for each dial the relative RMS error over the sample region
 against that model's reference (the same scene at the dial's most accurate
 setting and many more samples; the reference's own noise, from its two
 independent halves, is taken out of the squared error), and the render's
 seconds after a warm-up render of the same scene (kernels compile once):
 
-1. samples per pixel, each model (reference: 16x the largest spp);
-2. fiber density, the fiber model (reference: density 1 at 4x spp);
-3. voxel size, both volume models (reference: 25 um at 4x spp);
+1. samples per pixel, each model, cotton (reference: 16x the largest spp);
+2. fiber density, the fiber model, cotton (reference: density 1 at 4x spp);
+3. voxel size, both volume models, cotton (reference: 25 um at 4x spp);
 4. demosaic half against full: a rendered photograph mosaicked (RGGB) into a
    real DNG, decoded both ways through rawpy; error against the truth at half
    resolution (full then 2x2-averaged), and decode seconds (median of 5);
-5. the quality presets (preview, standard, final) for each model, against
-   final quality at 2x spp.
+5. presets: for each model x material (cotton, silk) x quality preset, the
+   sample region's mean radiance as a ratio to final quality's at equal spp
+   (`--bias-spp`), its noise, and the preset's render time at its own spp
+   over final's at its own (`preset_bias`).
 
 Two errors: the relative RMS error per pixel (render noise and bias
 together: what a gallery shows), and the relative error of the sample region's
 mean (the bias alone: what a fit of albedos sees).
 
-Writes trade_curves.png and trade_curves.md (the table) under --out and prints
-the table. Timings are of this machine; quote them with its core count.
+Writes trade_curves.png, trade_curves.md (the tables) and trade_curves.json
+under --out and prints the tables. Timings are of this machine; quote them
+with its core count.
 """
 
 from __future__ import annotations
@@ -47,7 +50,8 @@ from render_backend.render import render
 from render_backend.settings import RenderSettings
 
 MODELS = ("fiber", "volume-bcsdf", "microflake")
-DIALS = ("spp", "density", "voxel", "demosaic", "quality")
+MATERIALS = ("cotton", "silk")
+DIALS = ("spp", "density", "voxel", "demosaic", "presets")
 
 
 class Bench:
@@ -57,14 +61,14 @@ class Bench:
         self.region = sample_region_mask(self.configuration, self.resolution)
         self.rows: list[dict] = []
 
-    def render(self, model: str, quality, spp: int, seed: int = 0):
+    def render(self, model: str, quality, spp: int, seed: int = 0, fabric: str = "cotton"):
         return render(self.configuration, model, dict(KNOWN_PARAMETERS), RenderSettings(quality, spp=spp, seed=seed),
-                      resolution=self.resolution, fabric="cotton")  # fmt: skip
+                      resolution=self.resolution, fabric=fabric)  # fmt: skip
 
-    def timed(self, model: str, quality, spp: int):
+    def timed(self, model: str, quality, spp: int, fabric: str = "cotton"):
         """(result, seconds) after a warm-up render of the same scene at 2 spp."""
-        self.render(model, quality, 2, seed=1)
-        result = self.render(model, quality, spp)
+        self.render(model, quality, 2, seed=1, fabric=fabric)
+        result = self.render(model, quality, spp, fabric=fabric)
         return result, result.seconds
 
     def error(self, image: np.ndarray, reference) -> tuple[float, float]:
@@ -75,6 +79,17 @@ class Bench:
         squared = np.mean((image[self.region] - expected) ** 2) - np.mean((first - second) ** 2) / 4
         mean = expected.mean()
         return float(np.sqrt(max(squared, 0.0)) / mean), float((image[self.region].mean() - mean) / mean)
+
+    def region_mean(self, result) -> float:
+        return float(result.image[self.region].astype(np.float64).mean())
+
+    def add_preset(self, model: str, material: str, preset: str, spp: int, ratio: float, noise: float,
+                   seconds: float, time_ratio: float) -> None:  # fmt: skip
+        row = {"dial": "presets", "model": model, "material": material, "setting": preset, "spp": spp,
+               "ratio": ratio, "noise": noise, "seconds": seconds, "time_ratio": time_ratio}  # fmt: skip
+        self.rows.append(row)
+        print(f"presets    {model:13s} {material:7s} {preset:>9s} {spp:5d} spp  mean / final {ratio:.4f} "
+              f"+- {noise:.4f}  {seconds:7.2f} s, x{time_ratio:.3f} of final's time", flush=True)  # fmt: skip
 
     def add(self, dial: str, model: str, setting: str, spp: int, errors: tuple[float, float], seconds: float) -> None:
         error, bias = errors
@@ -144,13 +159,37 @@ def demosaic_dial(bench: Bench) -> None:
             bench.add("demosaic", "photo", mode, 0, (float(error), float("nan")), statistics.median(seconds))
 
 
-def preset_points(bench: Bench) -> None:
+def preset_bias(bench: Bench, spp: int, models=MODELS, materials=MATERIALS, seeds: tuple[int, int] = (0, 1),
+                time_divisor: int = 1) -> None:  # fmt: skip
+    """Per model x material x preset: the sample region's mean radiance over final quality's, both at `spp`
+    (equal noise) and the same Monte Carlo seed (common random numbers: where two presets differ only in path
+    depth, their paths agree up to the shorter depth, so the ratio's noise is far below either mean's). Two
+    seeds: the ratio is their mean, its noise half their spread (the standard error of a mean of two). The
+    time ratio is the preset's render at its own spp over final's at its own, each after a warm-up (with
+    `time_divisor`, every preset's own spp divided by it, at least 2: cheaper, and the same ratios where the
+    time grows as the spp, which it does for the volume models; not for the fiber model, whose scene building
+    costs as much as a preview's samples). Presets whose dials (all but spp) are equal render the same image
+    at equal spp: measured once."""
     final = QUALITIES["final"]
-    for model in MODELS:
-        reference = bench.render(model, final, 2 * final.spp, seed=99)
-        for name, quality in QUALITIES.items():
-            result, seconds = bench.timed(model, quality, quality.spp)
-            bench.add("quality", model, name, quality.spp, bench.error(result.image, reference), seconds)
+
+    def dials(quality):
+        return replace(quality, name="", spp=0)
+
+    for model in models:
+        for material in materials:
+            final_means = [bench.region_mean(bench.render(model, final, spp, seed, material)) for seed in seeds]
+            measured = {dials(final): [1.0, 1.0]}
+            timings = {}
+            for name, quality in QUALITIES.items():
+                if dials(quality) not in measured:
+                    means = [bench.region_mean(bench.render(model, quality, spp, seed, material)) for seed in seeds]
+                    measured[dials(quality)] = [m / f for m, f in zip(means, final_means, strict=True)]
+                timed_spp = max(2, quality.spp // time_divisor)
+                timings[name] = bench.timed(model, quality, timed_spp, material)[1]
+            for name, quality in QUALITIES.items():
+                ratios = measured[dials(quality)]
+                bench.add_preset(model, material, name, max(2, quality.spp // time_divisor), float(np.mean(ratios)),
+                                 abs(ratios[0] - ratios[1]) / 2, timings[name], timings[name] / timings["final"])  # fmt: skip
 
 
 def table(rows: list[dict]) -> str:
@@ -158,7 +197,15 @@ def table(rows: list[dict]) -> str:
              "| --- | --- | --- | ---: | ---: | ---: | ---: |"]  # fmt: skip
     lines += [f"| {r['dial']} | {r['model']} | {r['setting']} | {r['spp'] or ''} | {r['error']:.4f} | "
               f"{'' if math.isnan(r['bias']) else format(r['bias'], '+.4f')} | {r['seconds']:.3g} |"
-              for r in rows]  # fmt: skip
+              for r in rows if r["dial"] != "presets"]  # fmt: skip
+    return "\n".join(lines)
+
+
+def preset_table(rows: list[dict], bias_spp: int) -> str:
+    lines = [f"| model | material | preset | mean / final's (both {bias_spp} spp) | its noise (2 seeds) | timed at spp | "
+             "seconds | time / final's |", "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
+    lines += [f"| {r['model']} | {r['material']} | {r['setting']} | {r['ratio']:.4f} | {r['noise']:.4f} | {r['spp']} | "
+              f"{r['seconds']:.3g} | {r['time_ratio']:.3f} |" for r in rows if r["dial"] == "presets"]  # fmt: skip
     return "\n".join(lines)
 
 
@@ -169,7 +216,7 @@ def plot(rows: list[dict], path: Path, cores: int) -> None:
     import matplotlib.pyplot as plt
 
     panels = [("spp", "samples per pixel"), ("density", "fiber density (fiber model)"),
-              ("voxel", "voxel size (volume models)"), ("quality", "quality presets")]  # fmt: skip
+              ("voxel", "voxel size (volume models)")]  # fmt: skip
     figure, axes = plt.subplots(1, 5, figsize=(22, 4.2))
     for axis, (dial, title) in zip(axes, panels, strict=False):
         for model in dict.fromkeys(r["model"] for r in rows if r["dial"] == dial):
@@ -182,6 +229,20 @@ def plot(rows: list[dict], path: Path, cores: int) -> None:
                  title=title)  # fmt: skip
         axis.legend(fontsize=8)
         axis.grid(True, which="both", alpha=0.3)
+    presets = [r for r in rows if r["dial"] == "presets"]
+    for model, material in dict.fromkeys((r["model"], r["material"]) for r in presets):
+        points = [r for r in presets if (r["model"], r["material"]) == (model, material)]
+        axes[3].plot(
+            [p["time_ratio"] for p in points], [p["ratio"] for p in points], "o-", label=f"{model}, {material}"
+        )
+        for p in points:
+            axes[3].annotate(p["setting"], (p["time_ratio"], p["ratio"]), fontsize=7, xytext=(3, 3),
+                             textcoords="offset points")  # fmt: skip
+    axes[3].axhspan(0.97, 1.03, color="green", alpha=0.1, label="within 3% of final")
+    axes[3].set(xscale="log", xlabel="render time / final's", ylabel="mean radiance / final's (equal spp)",
+                title="quality presets")  # fmt: skip
+    axes[3].legend(fontsize=7)
+    axes[3].grid(True, which="both", alpha=0.3)
     demosaic = [r for r in rows if r["dial"] == "demosaic"]
     axes[4].bar([r["setting"] for r in demosaic], [r["error"] for r in demosaic])
     for index, r in enumerate(demosaic):
@@ -197,6 +258,16 @@ def main() -> None:
     parser.add_argument("--width", type=int, default=32, help="image width (height is 3/4 of it)")
     parser.add_argument("--spp", type=int, nargs="+", default=[4, 16, 64, 256], help="the spp curve's points")
     parser.add_argument("--dial-spp", type=int, default=64, help="spp of the density and voxel curves")
+    parser.add_argument("--bias-spp", type=int, default=64, help="spp of every preset's and final's bias renders")
+    parser.add_argument(
+        "--time-divisor",
+        type=int,
+        default=1,
+        help="time each preset at its own spp divided by this (the volume models' final is slow)",
+    )
+    parser.add_argument("--models", nargs="+", choices=MODELS, default=list(MODELS), help="the presets' models")
+    parser.add_argument("--materials", nargs="+", choices=MATERIALS, default=list(MATERIALS),
+                        help="the presets' materials")  # fmt: skip
     parser.add_argument("--dials", nargs="+", choices=DIALS, default=list(DIALS),
                         help="measure only these; the others' rows are kept from the last run's trade_curves.json")  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "out")
@@ -206,17 +277,18 @@ def main() -> None:
     started = time.perf_counter()
     measures = {"spp": lambda: spp_curves(bench, args.spp), "density": lambda: density_curve(bench, args.dial_spp),
                 "voxel": lambda: voxel_curves(bench, args.dial_spp), "demosaic": lambda: demosaic_dial(bench),
-                "quality": lambda: preset_points(bench)}  # fmt: skip
+                "presets": lambda: preset_bias(bench, args.bias_spp, args.models, args.materials,
+                                                    time_divisor=args.time_divisor)}  # fmt: skip
     for dial in args.dials:
         measures[dial]()
     saved = args.out / "trade_curves.json"
     if set(args.dials) != set(DIALS) and saved.is_file():
-        kept = [row for row in json.loads(saved.read_text()) if row["dial"] not in args.dials]
+        kept = [row for row in json.loads(saved.read_text()) if row["dial"] in DIALS and row["dial"] not in args.dials]
         bench.rows = sorted(kept + bench.rows, key=lambda row: DIALS.index(row["dial"]))
     saved.write_text(json.dumps(bench.rows, indent=1))
     cores = os.cpu_count() or 1
-    text = table(bench.rows)
-    header = (f"Trade curves, {bench.resolution[0]}x{bench.resolution[1]}, cotton, {cores} cores "
+    text = table(bench.rows) + "\n\n" + preset_table(bench.rows, args.bias_spp)
+    header = (f"Trade curves, {bench.resolution[0]}x{bench.resolution[1]}, {cores} cores "
               f"(this run: {', '.join(args.dials)}, {time.perf_counter() - started:.0f} s)\n\n")  # fmt: skip
     (args.out / "trade_curves.md").write_text(header + text + "\n")
     plot(bench.rows, args.out / "trade_curves.png", cores)

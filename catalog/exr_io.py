@@ -15,8 +15,10 @@ COMPRESSIONS = {
 }
 
 
-def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray], *, compression: str = "none") -> None:
-    """Write `channels` (name -> H x W or H x W x 3 float32/float16 array) to `path`.
+def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray], *, compression: str = "none",
+              attributes: dict[str, str] | None = None) -> None:  # fmt: skip
+    """Write `channels` (name -> H x W or H x W x 3 float32/float16 array) to `path`, with `attributes` as
+    string attributes of the header (names not OpenEXR's own).
 
     An H x W x 3 array under the name "RGB" becomes the channels R, G, B.
     The write is not atomic; `ObjectStore` makes it so.
@@ -29,6 +31,10 @@ def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray], *, compr
         if not array.flags.c_contiguous:
             raise ValueError(f"EXR channel {name!r}: expected a C-contiguous array")
     header = {"compression": COMPRESSIONS[compression], "type": OpenEXR.scanlineimage}
+    for name, value in (attributes or {}).items():
+        if name in header or not isinstance(value, str):
+            raise ValueError(f"EXR attribute {name!r}: expected a string under a name of its own")
+        header[name] = value
     # OpenEXR.File replaces the values of the dict it is given with Channel
     # objects; a copy keeps the caller's arrays (which another thread may be hashing).
     with OpenEXR.File(header, dict(channels)) as handle:

@@ -41,14 +41,26 @@ class Fits:
                 })  # fmt: skip
             return fit_id
 
-    def newest(self, session_name: str, material: str) -> StoredFit | None:
-        """The newest fit of `material` in the session, or None."""
+    def newest(self, session_name: str, material: str, model: str | None = None) -> StoredFit | None:
+        """The newest fit of `material` in the session (of `model`'s, when given), or None."""
         row = self.database.one(
             "SELECT fits.* FROM fits JOIN sessions ON fits.session_id = sessions.id"
-            " WHERE sessions.name = ? AND fits.material = ? ORDER BY fits.id DESC LIMIT 1",
-            (session_name, material),
+            " WHERE sessions.name = ? AND fits.material = ? AND (? IS NULL OR fits.model = ?)"
+            " ORDER BY fits.id DESC LIMIT 1",
+            (session_name, material, model, model),
         )
         return None if row is None else StoredFit.from_row(row)
+
+    def newest_of_each_model(self, session_name: str, material: str) -> list[StoredFit]:
+        """The newest fit of `material` in the session for each model that has one, by model name."""
+        rows = self.database.all(
+            "SELECT fits.* FROM fits JOIN sessions ON fits.session_id = sessions.id"
+            " WHERE sessions.name = ? AND fits.material = ? AND fits.id = (SELECT MAX(f.id) FROM fits f"
+            "   WHERE f.session_id = fits.session_id AND f.material = fits.material AND f.model = fits.model)"
+            " ORDER BY fits.model",
+            (session_name, material),
+        )
+        return [StoredFit.from_row(row) for row in rows]
 
     def evaluations(self, fit_id: int) -> list[StoredEvaluation]:
         """A fit's per-shot evaluations (with the shot's file and the render's object), fit shots first."""

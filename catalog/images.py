@@ -80,14 +80,20 @@ class Images:
     # -- images --------------------------------------------------------------------------------------------------
 
     def add(self, record: ImageRecord) -> int:
-        """Insert an image version; its objects (image and mask) must already be in the store."""
+        """Insert an image version (its objects, image and mask, must already be in the store); its id. An image
+        already there (same shot, raw bytes and recipe: a concurrent ingest got there first) is kept, its id
+        returned: behind the ingest lock, a second line of defence against the race."""
         db = self.database
         values = asdict(record)
         del values["object_bytes"], values["mask_bytes"]
         values["recipe"] = json.dumps(record.recipe, sort_keys=True)
+        values["created_at"] = utc_now()
         with db.transaction():
             db.register_objects([(record.object_sha256, record.object_bytes), (record.mask_sha256, record.mask_bytes)])
-            return db.insert("images", {**values, "created_at": utc_now()})
+            db.execute(f"INSERT INTO images({', '.join(values)}) VALUES ({', '.join('?' * len(values))})"
+                       " ON CONFLICT(shot_id, raw_sha256, recipe) DO NOTHING", tuple(values.values()))  # fmt: skip
+            return db.one("SELECT id FROM images WHERE shot_id = ? AND raw_sha256 = ? AND recipe = ?",
+                          (record.shot_id, record.raw_sha256, values["recipe"]))[0]  # fmt: skip
 
     def get(self, image_id: int) -> StoredImage | None:
         """One ingested image version, or None."""

@@ -64,6 +64,7 @@ class ImageRecord:
     clipped_fraction: float
     dark_image_id: int | None
     seconds: float
+    flat_image_id: int | None = None  # the flat field it was divided by (its recipe's `flat` says which file)
 
 
 @dataclass(frozen=True)

@@ -36,12 +36,20 @@ class Renders:
         row = self.database.one(f"SELECT {RENDER_COLUMNS} FROM renders {RENDER_OBJECTS} WHERE renders.id = ?", (render_id,))
         return None if row is None else StoredRender.from_row(row)
 
-    def newest(self, image_id: int, model: str) -> StoredRender | None:
-        """The newest render of an image with a model (the one `of_session` lists), or None."""
-        row = self.database.one(
-            f"SELECT {RENDER_COLUMNS} FROM renders {RENDER_OBJECTS} WHERE image_id = ? AND model = ?"
-            " ORDER BY renders.id DESC LIMIT 1", (image_id, model)
-        )
+    def newest(self, image_id: int, model: str, size: tuple[int, int] | None = None) -> StoredRender | None:
+        """The newest render of an image with a model at `size` (width, height; None: the photograph's own,
+        the one `of_session` lists; a quick look at another size never stands for it), or None."""
+        if size is None:
+            row = self.database.one(
+                f"SELECT {RENDER_COLUMNS} FROM renders {RENDER_OBJECTS} JOIN images ON images.id = renders.image_id"
+                " WHERE renders.image_id = ? AND renders.model = ? AND renders.width = images.width"
+                " AND renders.height = images.height ORDER BY renders.id DESC LIMIT 1", (image_id, model)
+            )
+        else:
+            row = self.database.one(
+                f"SELECT {RENDER_COLUMNS} FROM renders {RENDER_OBJECTS} WHERE image_id = ? AND model = ?"
+                " AND width = ? AND height = ? ORDER BY renders.id DESC LIMIT 1", (image_id, model, *size)
+            )
         return None if row is None else StoredRender.from_row(row)
 
     def for_job(self, job_key: str) -> StoredRender | None:
@@ -53,16 +61,18 @@ class Renders:
         return None
 
     def of_session(self, session_name: str) -> list[ShotRender]:
-        """The newest render of each model for the newest image of every sample shot of the session's newest
-        manifest, in shot order, then by model."""
+        """The newest render of each model, at its photograph's size (quick looks at another size are not
+        listed), for the newest image of every sample shot of the session's newest manifest, in shot order,
+        then by model."""
         rows = self.database.all(
             f"SELECT {RENDER_COLUMNS}, shots.file, shots.material, shots.split, shots.shot_index, shots.configuration"
             f" FROM renders {RENDER_OBJECTS} JOIN shots ON renders.shot_id = shots.id"
             " WHERE shots.role = 'sample' AND shots.manifest_id = "
             + NEWEST_MANIFEST
             + " AND renders.image_id = (SELECT MAX(id) FROM images WHERE images.shot_id = shots.id)"
-            " AND renders.id = (SELECT MAX(r.id) FROM renders r WHERE r.image_id = renders.image_id"
-            "   AND r.model = renders.model)"
+            " AND renders.id = (SELECT MAX(r.id) FROM renders r JOIN images i ON i.id = r.image_id"
+            "   WHERE r.image_id = renders.image_id AND r.model = renders.model"
+            "   AND r.width = i.width AND r.height = i.height)"
             " ORDER BY shots.shot_index, renders.model",
             (session_name,),
         )

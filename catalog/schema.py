@@ -177,6 +177,18 @@ MIGRATIONS: tuple[str, ...] = (
     ALTER TABLE comparisons ADD COLUMN histogram_distance REAL;
     ALTER TABLE comparisons ADD COLUMN spectrum_distance REAL;
     """,
+    # 7 -> 8: flat-field shots (role 'flat') and the flat each image was divided by (NULL: none). Widening a
+    # CHECK leaves every stored row valid, so the table's SQL is edited in place (SQLite's documented procedure
+    # for such changes, "Making Other Kinds Of Table Schema Changes"); RESET reloads this connection's schema
+    # and the ALTER TABLE after it bumps the schema cookie, so other connections reload theirs.
+    """
+    PRAGMA writable_schema = ON;
+    UPDATE sqlite_schema SET sql = replace(sql, 'role IN (''chart'', ''sample'', ''dark'')',
+                                           'role IN (''chart'', ''sample'', ''dark'', ''flat'')')
+        WHERE type = 'table' AND name = 'shots';
+    PRAGMA writable_schema = RESET;
+    ALTER TABLE images ADD COLUMN flat_image_id INTEGER REFERENCES images(id);
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)

@@ -14,6 +14,7 @@ from catalog.images import Images
 from catalog.integrity import VerifyReport, verify
 from catalog.object_store import ObjectStore
 from catalog.renders import Renders
+from catalog.stage_locks import announce_wait, stage_lock
 
 WORKSPACE_ENV = "SWATCHLAB_WORKSPACE"
 DEFAULT_WORKSPACE = "swatchlab-workspace"
@@ -63,6 +64,15 @@ class Workspace:
     @property
     def schema_version(self) -> int:
         return self.database.schema_version
+
+    def stage_lock(self, session: str, stage: str, *, on_wait=announce_wait):
+        """A context manager that holds the workspace's lock of (`session`, `stage`) (`catalog.stage_locks`):
+        a writing stage's entry takes it for its planning and writing, so a second command of that stage and
+        session waits (`on_wait(session, stage, holder pid)` says so; one line on stderr by default) and then
+        finds the first one's work done."""
+        if self.read_only:
+            raise RuntimeError(f"workspace {self.root} is open read-only: it takes no stage lock")
+        return stage_lock(self.root, session, stage, on_wait=on_wait)
 
     def verify(self, *, rehash: bool = False) -> VerifyReport:
         """Check that every catalogued object exists (and, with `rehash`, still hashes to its name), that no

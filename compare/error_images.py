@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from configuration.vocabulary import REC709_LUMINANCE
+from configuration.vocabulary import ERROR_IMAGE_SCALES, REC709_LUMINANCE
 
-FALSE_COLOUR_RANGE = 0.5
+FALSE_COLOUR, FLIP = ERROR_IMAGE_SCALES["false_colour"], ERROR_IMAGE_SCALES["flip"]  # their maps and ranges
+FALSE_COLOUR_RANGE = FALSE_COLOUR.high
 _LUMINANCE = np.array(REC709_LUMINANCE)
 
 
@@ -34,8 +35,8 @@ def error_images(photo: np.ndarray, render: np.ndarray, usable: np.ndarray, flip
     relative = np.abs(render - photo) / (np.abs(photo) + floor)
     lum_photo, lum_render = photo @ _LUMINANCE, render @ _LUMINANCE
     signed = (lum_render - lum_photo) / (np.abs(lum_photo) + floor)
-    false_colour = _colormap("coolwarm", 0.5 + 0.5 * signed / FALSE_COLOUR_RANGE)
-    flip = _colormap("magma", flip_error)
+    false_colour = _colormap(FALSE_COLOUR.colormap, (signed - FALSE_COLOUR.low) / (FALSE_COLOUR.high - FALSE_COLOUR.low))
+    flip = _colormap(FLIP.colormap, (flip_error - FLIP.low) / (FLIP.high - FLIP.low))
     mask = usable[..., None]
     return {
         "relative": np.ascontiguousarray(np.where(mask, relative, 0.0), dtype=np.float32),

@@ -6,6 +6,7 @@ by remote render workers, so it sits below the catalogue.
 
 from configuration.configuration import (
     Camera,
+    CameraIntrinsics,
     ChartPlacement,
     Configuration,
     Light,
@@ -23,6 +24,7 @@ __all__ = [
     "FIBER_PARAMETER_DOMAIN",
     "MATERIAL_PRESETS",
     "Camera",
+    "CameraIntrinsics",
     "ChartPlacement",
     "Configuration",
     "Light",

@@ -2,7 +2,10 @@
 
 Conventions: metres, a right-handed world with the apparatus' sample lying in
 the z = 0 plane centred at the origin; angles in degrees at this edge (the
-numerics convert to radians).
+numerics convert to radians). Pixel coordinates are OpenCV's wherever a camera
+matrix appears (x right, y down, pixel (0, 0)'s centre at (0, 0)); swatchlab's
+projections into images (`render_backend.chart_scene.project_points`) put a
+pixel's corner at 0, its centre at +0.5.
 """
 
 from __future__ import annotations
@@ -16,13 +19,105 @@ Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
+class CameraIntrinsics:
+    """A lens as OpenCV's camera calibration models it, stated at a resolution (`width_px` x `height_px`):
+    focal lengths `fx`, `fy` and principal point `cx`, `cy` in pixels (OpenCV's convention: pixel (0, 0)'s
+    centre at (0, 0)), radial `k1 k2 k3` and tangential `p1 p2` distortion (OpenCV's order k1 k2 p1 p2 k3).
+
+    Photographs are undistorted at ingest into the ideal pinhole of `undistorted_matrix`: the same principal
+    point, square pixels of focal length `fx` (Mitsuba's perspective sensor has square pixels), no
+    distortion. That pinhole is what renders and projections use."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width_px: int
+    height_px: int
+    k1: float = 0.0
+    k2: float = 0.0
+    p1: float = 0.0
+    p2: float = 0.0
+    k3: float = 0.0
+
+    def __post_init__(self) -> None:
+        problems = []
+        if not (self.width_px >= 1 and self.height_px >= 1):
+            problems.append(f"width_px x height_px {self.width_px} x {self.height_px}: expected at least 1 x 1")
+        if not (self.fx > 0 and self.fy > 0):
+            problems.append(f"fx {self.fx}, fy {self.fy}: focal lengths must be > 0 pixels")
+        elif not 0.5 <= self.fy / self.fx <= 2.0:
+            problems.append(f"fy / fx = {self.fy / self.fx:.3g}: a pixel aspect outside [0.5, 2] is no camera's")
+        if not (-0.5 <= self.cx <= self.width_px - 0.5 and -0.5 <= self.cy <= self.height_px - 0.5):
+            problems.append(f"principal point ({self.cx}, {self.cy}) lies off the {self.width_px} x"
+                            f" {self.height_px} sensor")  # fmt: skip
+        if problems:
+            raise ValueError("; ".join(problems))
+
+    @property
+    def distortion(self) -> np.ndarray:
+        """OpenCV's distortion vector (k1, k2, p1, p2, k3)."""
+        return np.array([self.k1, self.k2, self.p1, self.p2, self.k3])
+
+    @property
+    def is_distorted(self) -> bool:
+        """Whether photographs need resampling at ingest: a distortion coefficient, or non-square pixels."""
+        return bool(np.any(self.distortion != 0.0) or self.fy != self.fx)
+
+    def lens_matrix(self, resolution: tuple[int, int]) -> np.ndarray:
+        """The lens's 3x3 camera matrix (fx, fy, cx, cy) for images of `resolution` (width, height): scaled
+        from the stated resolution, pixel corners kept (a half-size image's pixel covers 2 x 2)."""
+        sx, sy = resolution[0] / self.width_px, resolution[1] / self.height_px
+        return np.array([[self.fx * sx, 0.0, (self.cx + 0.5) * sx - 0.5],
+                         [0.0, self.fy * sy, (self.cy + 0.5) * sy - 0.5], [0.0, 0.0, 1.0]])  # fmt: skip
+
+    def undistorted_matrix(self, resolution: tuple[int, int]) -> np.ndarray:
+        """The camera matrix of the undistorted photograph (and of renders) at `resolution`: fy = fx."""
+        matrix = self.lens_matrix(resolution)
+        matrix[1, 1] = matrix[0, 0] * (resolution[1] / self.height_px) / (resolution[0] / self.width_px)
+        return matrix
+
+    def fov_deg(self) -> float:
+        """The horizontal field of view of the undistorted pinhole."""
+        return math.degrees(2.0 * math.atan(self.width_px / (2.0 * self.fx)))
+
+
+@dataclass(frozen=True)
 class Camera:
-    """A pinhole camera: pose by position/target/up, horizontal field of view."""
+    """A pinhole camera: pose by position/target/up, horizontal field of view; optionally a calibrated lens
+    (`intrinsics`: focal lengths, principal point, distortion), whose pinhole then sets the view."""
 
     position: Vec3
     target: Vec3
     up: Vec3
     fov_deg: float
+    intrinsics: CameraIntrinsics | None = None
+
+    def pinhole_matrix(self, resolution: tuple[int, int]) -> np.ndarray:
+        """The 3x3 camera matrix (OpenCV's pixel convention) that renders and projections use at `resolution`:
+        the intrinsics' undistorted pinhole, else the field of view with the principal point centred."""
+        if self.intrinsics is not None:
+            return self.intrinsics.undistorted_matrix(resolution)
+        width, height = resolution
+        focal = width / (2.0 * math.tan(math.radians(self.fov_deg) / 2.0))
+        return np.array([[focal, 0.0, width / 2 - 0.5], [0.0, focal, height / 2 - 0.5], [0.0, 0.0, 1.0]])
+
+    def ray_directions(self, resolution: tuple[int, int], pixels_px: np.ndarray) -> np.ndarray:
+        """Unit world directions (... x 3) of the rays through image points `pixels_px` (... x 2, x right, y
+        down, a pixel's corner at 0 and its centre at +0.5) of the pinhole at `resolution`."""
+        matrix = self.pinhole_matrix(resolution)
+        pixels = np.asarray(pixels_px, float)
+        camera = np.stack([(pixels[..., 0] - 0.5 - matrix[0, 2]) / matrix[0, 0],
+                           (pixels[..., 1] - 0.5 - matrix[1, 2]) / matrix[1, 1], np.ones(pixels.shape[:-1])], axis=-1)  # fmt: skip
+        rotation, _ = self.world_to_camera()
+        directions = camera @ rotation
+        return directions / np.linalg.norm(directions, axis=-1, keepdims=True)
+
+    def world_to_camera(self) -> tuple[np.ndarray, np.ndarray]:
+        """(R, t) with x_camera = R @ x_world + t in OpenCV's camera frame (x right, y down, z forward)."""
+        position, forward, right, up = self.basis()
+        rotation = np.array([right, -up, forward])
+        return rotation, -rotation @ position
 
     def basis(self):
         """(position, forward, right, up) as numpy vectors: the camera's orthonormal frame, right = forward x up."""
@@ -86,14 +181,20 @@ class Configuration:
     chart: ChartPlacement | None = None
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        data = asdict(self)
+        if self.camera.intrinsics is None:
+            del data["camera"]["intrinsics"]  # as before intrinsics existed: the render jobs' keys stay
+        return data
 
     @classmethod
     def from_dict(cls, data: dict) -> Configuration:
         def vec(v):
             return tuple(float(x) for x in v)
 
-        camera = Camera(**{k: vec(v) if isinstance(v, list | tuple) else v for k, v in data["camera"].items()})
+        camera_data = dict(data["camera"])
+        intrinsics = camera_data.pop("intrinsics", None)
+        camera = Camera(**{k: vec(v) if isinstance(v, list | tuple) else v for k, v in camera_data.items()},
+                        intrinsics=CameraIntrinsics(**intrinsics) if intrinsics else None)  # fmt: skip
         light_data = data["light"]
         spectrum = light_data["spectrum"]
         light = Light(

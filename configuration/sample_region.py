@@ -14,13 +14,9 @@ def sample_region_mask(configuration: Configuration, resolution: tuple[int, int]
     comparison use). Row 0 is the image's top, as in Mitsuba's film."""
     camera, sample = configuration.camera, configuration.sample
     width, height = resolution
-    position, forward, right, true_up = camera.basis()
-    half_w = math.tan(math.radians(camera.fov_deg) / 2)
-    half_h = half_w * height / width
-    u = (np.arange(width) + 0.5) / width * 2 - 1
-    v = 1 - (np.arange(height) + 0.5) / height * 2
-    uu, vv = np.meshgrid(u, v)
-    directions = forward + (uu[..., None] * half_w) * right + (vv[..., None] * half_h) * true_up
+    position = np.asarray(camera.position, float)
+    centres = np.stack(np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5), axis=-1)
+    directions = camera.ray_directions(resolution, centres)  # the pinhole renders use (principal point too)
     dz = directions[..., 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(np.abs(dz) > 1e-12, -position[2] / dz, -1.0)

@@ -53,3 +53,35 @@ METRIC_NAMES: tuple[str, ...] = tuple(METRICS)
 # The error images of a comparison; the display-referred ones are shown as they are (no exposure, no tone map).
 ERROR_IMAGES: tuple[str, ...] = ("relative", "false_colour", "flip")
 DISPLAY_REFERRED_IMAGES: tuple[str, ...] = ("false_colour", "flip")
+
+
+@dataclass(frozen=True)
+class ErrorImageScale:
+    """How an error image maps its quantity to colour, for `compare` (which draws it) and the gallery's legend:
+    matplotlib's `colormap` over [low, high] (beyond saturates), or None: the linear value itself, shown through
+    the viewer's exposure like a photograph (low black, high white at 0 EV)."""
+
+    name: str
+    label: str
+    colormap: str | None
+    low: float
+    high: float
+    quantity: str
+    low_means: str
+    high_means: str
+    percent: bool = False  # a ratio, said in percent
+
+
+ERROR_IMAGE_SCALES: dict[str, ErrorImageScale] = {
+    s.name: s
+    for s in (
+        ErrorImageScale("relative", "relative error", None, 0.0, 1.0, "|render − photo| / photo, per channel",
+                        "no difference (black)", "a difference this share of the photo's value or more (white;"
+                        " the viewer's exposure scales it)", percent=True),
+        ErrorImageScale("false_colour", "signed luminance error", "coolwarm", -0.5, 0.5,
+                        "(render − photo) / photo of luminance", "the render this much darker or more (blue)",
+                        "the render this much brighter or more (red)", percent=True),
+        ErrorImageScale("flip", "FLIP", "magma", 0.0, 1.0, "HDR-FLIP perceived difference",
+                        "no visible difference (black)", "the largest perceived difference (light yellow)"),
+    )
+}  # fmt: skip

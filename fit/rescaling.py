@@ -11,6 +11,15 @@ specifies; a monotone cubic would add smoothness the table does not claim, and
 need a root-finder to invert.
 
 Angles are in degrees here (the table's unit).
+
+The microflake model's own unknowns have no curve in the paper; theirs follow
+the same idea (equal steps of u, equal steps of what the image responds to):
+`sggx_sigma` on [0.01, 1] with geometric knots (c_i = 0.01 * 100^((i-1)/8): a
+flake lobe's width matters by ratio), `albedo` (the medium's single-scattering
+albedo) on [0.001, 0.999] with sqrt(1 - albedo) evenly spaced (similarity
+theory: a dense medium's multiple-scattering reflectance is a function of
+sqrt(1 - albedo) to first order, so equal steps of u are equal steps of
+brightness, and most knots sit near 1, where bright fabrics live).
 """
 
 from __future__ import annotations
@@ -34,9 +43,13 @@ class Curve:
     high: float
     complement: bool = False  # C_R: c_i = 1 - (a + b m^(i-1))
     fit_low: float | None = None  # a tighter lower bound during optimisation (beta_TT: 10 deg)
+    similarity: bool = False  # albedo: sqrt(1 - c_i) evenly spaced from sqrt(1 - low) to sqrt(1 - high)
 
     @property
     def knots(self) -> np.ndarray:
+        if self.similarity:
+            root = np.linspace(np.sqrt(1.0 - self.low), np.sqrt(1.0 - self.high), _POINTS)
+            return np.concatenate([[self.low], 1.0 - root[1:-1] ** 2, [self.high]])
         i = np.arange(2, _POINTS)
         inner = self.a + self.b * self.m ** (i - 1.0)
         if self.complement:
@@ -56,6 +69,9 @@ CURVES: dict[str, Curve] = {
         # The paper: the curve uses 1..45 deg, but the optimisation clamps beta_TT to >= 10 deg.
         Curve("beta_tt_deg", a=-0.91, b=1.9, m=1.5, low=1.0, high=45.0, fit_low=10.0),
         Curve("gamma_tt_deg", a=-0.91, b=1.9, m=1.5, low=1.0, high=45.0),
+        # The microflake model's unknowns (see the module docstring): not the paper's.
+        Curve("sggx_sigma", a=0.0, b=0.01, m=100.0 ** (1 / 8), low=0.01, high=1.0),
+        Curve("albedo", a=0.0, b=0.0, m=1.0, low=0.001, high=0.999, similarity=True),
     )
 }
 _UNIT = np.linspace(0.0, 1.0, _POINTS)

@@ -9,6 +9,7 @@ import math
 from dataclasses import dataclass
 
 from fit.parameters import PARAMETERISATIONS
+from fit.target_loss import LOSSES
 from render_backend.quality import Quality
 from render_backend.settings import RenderSettings
 
@@ -18,13 +19,14 @@ class FitSettings:
     """The dials of a fit, the one source of their defaults (the command line's and the demo's included).
 
     Each step renders every target with prb at `spp` samples per pixel, Monte Carlo seeds drawn from
-    `seed`, on the fabric of `geometry_seed`, at `quality`'s path depth and fiber density (a preset name,
+    `seed`, on the fabric of `geometry_seed`, at `quality`'s path depth and voxel size (a preset name,
     or a `Quality`), on photographs box-averaged to at most `max_width` pixels across. The learning rate
     ramps up linearly over `warmup_iterations` (Adam's first steps are full-size whatever the gradient's
     noise, and one noisy step can throw a weakly seen parameter against its bound), then decays
     exponentially to `final_lr_fraction` of itself. The fit's evaluation renders (every shot at its
     photograph's resolution, the fitted parameters) take `render_settings`: the same quality and seeds at
-    the quality's own spp."""
+    the quality's own spp. `loss`: the objective (`fit.target_loss`): "yarn-scale" (the default: low-passed
+    at one yarn period, what a procedural fabric can match) or "pixel"."""
 
     iterations: int = 40
     learning_rate: float = 0.05
@@ -36,10 +38,13 @@ class FitSettings:
     seed: int = 0
     geometry_seed: int = 0
     max_width: int = 64
+    loss: str = "yarn-scale"
 
     def __post_init__(self) -> None:
         if self.parameterisation not in PARAMETERISATIONS:
             raise ValueError(f"parameterisation {self.parameterisation!r}: expected one of {PARAMETERISATIONS}")
+        if self.loss not in LOSSES:
+            raise ValueError(f"loss {self.loss!r}: expected one of {', '.join(LOSSES)}")
         if self.iterations < 1:
             raise ValueError(f"iterations {self.iterations}: expected at least 1")
         if self.spp < 1:

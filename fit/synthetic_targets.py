@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from configuration import Camera, Configuration, Light, SamplePlacement, Spectrum
-from fit.targets import FitTarget
+from fit.targets import FitTarget, yarn_period_px
 
 # Fiber parameters the recovery tests and the convergence benchmark render their targets with: each
 # parameter well away from the cotton preset the fits start from.
@@ -55,10 +55,15 @@ def synthetic_targets(
     spp: int = 1024,
     quality: str = "preview",
     seed: int = 10_000,
+    model: str = "fiber",
+    geometry_seed: int = 0,
 ) -> list[FitTarget]:
-    """One target per apparatus configuration, rendered with `truth` at `spp` (seed far from a fit's); the
-    configurations share the camera's scene through a `SceneCache` of this call's."""
+    """One target per apparatus configuration, rendered by `model` with `truth` at `spp` (seed far from a
+    fit's) on the fabric of `geometry_seed` (another than the fit's: a photograph's fibers lie elsewhere); the
+    configurations share the camera's scene through a `SceneCache` of this call's. Each target carries its
+    yarn period in pixels (the fabric preset's yarn spacing)."""
     from configuration.sample_region import sample_region_mask
+    from render_backend.geometry.fabric_presets import preset
     from render_backend.render import render
     from render_backend.scene_cache import SceneCache
     from render_backend.settings import RenderSettings
@@ -67,8 +72,10 @@ def synthetic_targets(
     scenes = SceneCache()
     for index, angles in enumerate(apparatus):
         configuration = apparatus_configuration(*angles)
-        settings = RenderSettings(quality, spp=spp, seed=seed + index)
-        result = render(configuration, "fiber", truth, settings, resolution=resolution, fabric=fabric, scenes=scenes)
+        settings = RenderSettings(quality, spp=spp, seed=seed + index, geometry_seed=geometry_seed)
+        result = render(configuration, model, truth, settings, resolution=resolution, fabric=fabric, scenes=scenes)
         weight = sample_region_mask(configuration, resolution).astype(np.float64)
-        targets.append(FitTarget(configuration, result.image.astype(np.float64), weight, name=f"config {angles}"))
+        period = yarn_period_px(configuration, resolution[0], preset(fabric).weave.yarn_spacing_m)
+        targets.append(FitTarget(configuration, result.image.astype(np.float64), weight, name=f"config {angles}",
+                                 yarn_period_px=period))  # fmt: skip
     return targets

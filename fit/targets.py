@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,12 +12,15 @@ from configuration import Configuration
 
 @dataclass(frozen=True)
 class FitTarget:
-    """One photograph to fit: its configuration, its calibrated linear RGB, and per-pixel weights (H x W)."""
+    """One photograph to fit: its configuration, its calibrated linear RGB, and per-pixel weights (H x W, 0:
+    outside the sample region or clipped); `yarn_period_px`, one yarn period in this image's pixels (the
+    yarn-scale loss's low-pass, `fit.target_loss`)."""
 
     configuration: Configuration
     image: np.ndarray
     weight: np.ndarray
     name: str = ""
+    yarn_period_px: float | None = None
 
     def __post_init__(self) -> None:
         if self.image.ndim != 3 or self.image.shape[2] != 3:
@@ -41,11 +45,26 @@ class FitTarget:
         h, w = self.image.shape[0] // factor, self.image.shape[1] // factor
         image = self.image[: h * factor, : w * factor].reshape(h, factor, w, factor, 3).mean(axis=(1, 3))
         weight = self.weight[: h * factor, : w * factor].reshape(h, factor, w, factor).min(axis=(1, 3))
-        return FitTarget(self.configuration, image, weight, name=self.name)
+        period = None if self.yarn_period_px is None else self.yarn_period_px / factor
+        return FitTarget(self.configuration, image, weight, name=self.name, yarn_period_px=period)
 
-    def tensors(self, mi):
-        """(reference, per-channel weight, normaliser) for the loss, as Dr.Jit tensors made once per fit."""
-        reference = mi.TensorXf(np.ascontiguousarray(self.image, dtype=np.float32))
-        weight = mi.TensorXf(np.ascontiguousarray(np.repeat(self.weight[..., None], 3, axis=2), dtype=np.float32))
-        mean = float((self.image * self.weight[..., None]).sum() / (3 * self.weight.sum()))
-        return reference, weight, 3.0 * float(self.weight.sum()) * max(mean, 1e-12) ** 2
+    def loss(self, kind: str):
+        """The objective of this target (`fit.target_loss`): `kind` "yarn-scale" (needs `yarn_period_px`) or
+        "pixel"."""
+        from fit.target_loss import LOSSES, TargetLoss
+
+        if kind not in LOSSES:
+            raise ValueError(f"loss {kind!r}: expected one of {', '.join(LOSSES)}")
+        if kind == "yarn-scale" and self.yarn_period_px is None:
+            raise ValueError(f"fit target {self.name!r}: the yarn-scale loss needs its yarn period in pixels")
+        scale = self.yarn_period_px if kind == "yarn-scale" else None
+        return TargetLoss.of(self.image, self.weight, scale, name=self.name)
+
+
+def yarn_period_px(configuration: Configuration, width: int, spacing_m: float) -> float:
+    """One yarn period in pixels of an image `width` pixels wide: `spacing_m` over the pixel footprint at the
+    sample's centre (distance x 2 tan(fov / 2) / width; the comparison's `yarn_scale_px`, which the fit, a stage
+    below it, cannot import)."""
+    camera = configuration.camera
+    footprint = math.dist(camera.position, (0.0, 0.0, 0.0)) * 2.0 * math.tan(math.radians(camera.fov_deg) / 2.0)
+    return spacing_m / (footprint / width)

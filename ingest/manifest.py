@@ -1,7 +1,8 @@
 """Read and validate a capture session's `session.toml` into a `CaptureSession`.
 
 Every problem is collected before anything is written, and each message names
-the manifest, the field (`shots[3].camera.fov_deg`) and what was expected.
+the manifest, the field (`shot 4 (IMG_0004.CR2).camera.fov_deg`: shots counted
+from 1, as the file reads, with their file) and what was expected.
 Unknown keys are errors: a typo must not pass silently.
 """
 
@@ -12,13 +13,14 @@ import hashlib
 import itertools
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from configuration import (
     FIBER_PARAMETER_DOMAIN,
     MATERIAL_PRESETS,
     Camera,
+    CameraIntrinsics,
     ChartPlacement,
     Configuration,
     Light,
@@ -27,15 +29,17 @@ from configuration import (
     Spectrum,
 )
 from configuration.vocabulary import SPLITS
+from ingest.hdr_merge import SensorNoise
 
 MANIFEST_NAME = "session.toml"
-ROLES = ("chart", "sample", "dark")
+ROLES = ("chart", "sample", "dark", "flat")
 CHART_REFERENCES = ("BabelColor Average", "ColorChecker N Ohta", "ISO 17321-1")  # colour-science's spectral sets
 # The classic 24-patch ColorChecker: 11 x 8.5 inches.
 CHART_SIZE_M = (0.2794, 0.2159)
 
-_CAMERA_KEYS = ("position", "target", "up", "fov_deg", "focal_length_mm", "sensor_width_mm")
-_INTRINSIC_KEYS = ("fov_deg", "focal_length_mm", "sensor_width_mm")
+_CAMERA_KEYS = ("position", "target", "up", "fov_deg", "focal_length_mm", "sensor_width_mm", "intrinsics")
+_INTRINSIC_KEYS = ("fov_deg", "focal_length_mm", "sensor_width_mm", "intrinsics")
+_LENS_KEYS = ("fx", "fy", "cx", "cy", "width_px", "height_px", "k1", "k2", "p1", "p2", "k3")
 _LIGHT_KEYS = ("position", "spectrum", "intensity_w_sr")
 _CHART_KEYS = ("center_m", "rotation_deg", "size_m", "reference", "corners_px")
 _EXPOSURE_KEYS = ("iso", "exposure_s", "f_number")
@@ -58,6 +62,23 @@ class Exposure:
     exposure_s: float
     f_number: float
 
+    @property
+    def shutter(self) -> str:
+        """The shutter time as a camera shows it: "1/60 s" below a second, else "2.5 s"."""
+        return shutter_text(self.exposure_s)
+
+    def describe(self) -> str:
+        """"ISO 100, 1/60 s, f/8", for messages."""
+        return f"ISO {self.iso:g}, {self.shutter}, f/{self.f_number:g}"
+
+
+def shutter_text(exposure_s: float) -> str:
+    """A shutter time as a camera shows it: "1/60 s", "1/1.3 s" below a second, else "2.5 s"."""
+    if exposure_s >= 1:
+        return f"{exposure_s:.3g} s"
+    denominator = 1 / exposure_s
+    return f"1/{denominator:.0f} s" if denominator >= 10 else f"1/{denominator:.2g} s"
+
 
 @dataclass(frozen=True)
 class ExposureOverride:
@@ -79,6 +100,12 @@ class Shot:
     split: str | None
     configuration: Configuration | None
     exposure: ExposureOverride
+    # The camera a flat shot was taken with (chart and sample shots have theirs in `configuration`).
+    flat_camera: Camera | None = None
+    # The file of the flat shot this shot is divided by (named by `flat`, or the only flat of its camera).
+    flat: str | None = None
+    # The other exposures of this shot's configuration, merged with `file` into one HDR image.
+    bracket: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -94,6 +121,7 @@ class CaptureSession:
     sample_size_m: tuple[float, float]
     materials: dict[str, MaterialSpec]
     shots: tuple[Shot, ...]
+    sensor_noise: SensorNoise = field(default_factory=SensorNoise)  # `[sensor]`: what a bracket's merge weights by
 
 
 class _Problems:
@@ -273,8 +301,13 @@ def _read_camera(table: dict, where: str, problems: _Problems) -> Camera | None:
     position = fields.vector("position", 3, required=True)
     target = fields.vector("target", 3, required=True)
     up = fields.vector("up", 3) if fields.has("up") else (0.0, 0.0, 1.0)
-    fov = None
-    if fields.has("fov_deg"):
+    fov = intrinsics = None
+    if fields.has("intrinsics"):
+        if any(fields.has(key) for key in ("fov_deg", "focal_length_mm", "sensor_width_mm")):
+            problems.add(where, "give [camera.intrinsics], fov_deg, or focal_length_mm with sensor_width_mm: one")
+        intrinsics = _read_intrinsics(fields.subtable("intrinsics"), f"{where}.intrinsics", problems)
+        fov = intrinsics.fov_deg() if intrinsics else None
+    elif fields.has("fov_deg"):
         if fields.has("focal_length_mm") or fields.has("sensor_width_mm"):
             problems.add(where, "give fov_deg, or focal_length_mm with sensor_width_mm, not both")
         fov = fields.number("fov_deg", low=0.0, high=179.0, open_low=True)
@@ -297,7 +330,29 @@ def _read_camera(table: dict, where: str, problems: _Problems) -> Camera | None:
     if abs(cosine) > 0.9999:
         problems.add(f"{where}.up", "must not be parallel to the viewing direction (target - position)")
         return None
-    return Camera(position=position, target=target, up=up, fov_deg=fov)
+    return Camera(position=position, target=target, up=up, fov_deg=fov, intrinsics=intrinsics)
+
+
+def _read_intrinsics(table, where: str, problems: _Problems) -> CameraIntrinsics | None:
+    """[camera.intrinsics]: OpenCV's camera matrix at a stated resolution and its distortion (as `swatchlab
+    intrinsics` prints them); fx fy cx cy width_px height_px required, k1 k2 p1 p2 k3 default 0."""
+    fields = _Fields(table if table is not None else {}, where, _LENS_KEYS, problems)
+    values = {key: fields.number(key, required=True, low=0.0, open_low=True) for key in ("fx", "fy")}
+    values |= {key: fields.number(key, required=True) for key in ("cx", "cy")}
+    for key in ("width_px", "height_px"):
+        size = fields.number(key, required=True, low=1.0)
+        if size is not None and size != int(size):
+            problems.add(f"{where}.{key}", f"expected a whole number of pixels, got {size:g}")
+            size = None
+        values[key] = None if size is None else int(size)
+    values |= {key: fields.number(key) if fields.has(key) else 0.0 for key in ("k1", "k2", "p1", "p2", "k3")}
+    if any(value is None for value in values.values()):
+        return None
+    try:
+        return CameraIntrinsics(**values)
+    except ValueError as error:  # the principal point off the sensor, an implausible pixel aspect
+        problems.add(where, f"{error} (as `swatchlab intrinsics` measures them, at width_px x height_px)")
+        return None
 
 
 def _read_light(table: dict, where: str, root: Path, problems: _Problems) -> Light | None:
@@ -435,7 +490,7 @@ def _check_shot_fields(fields: _Fields, where: str, role, material, split, file,
     """The rules between a shot's fields: unique files inside the folder, what each role has and lacks."""
     if file is not None:
         if file in seen_files:
-            problems.add(f"{where}.file", f"{file!r} is already shots[{seen_files[file]}]")
+            problems.add(f"{where}.file", f"{file!r} is already shot {seen_files[file] + 1}")
         seen_files[file] = index
         _session_file(file, f"{where}.file", defaults.root, problems)
     if role == "sample":
@@ -456,6 +511,12 @@ def _check_shot_fields(fields: _Fields, where: str, role, material, split, file,
         for key in ("camera", "light"):
             if fields.has(key):
                 problems.add(f"{where}.{key}", "dark frames have no configuration")
+    if role == "flat" and fields.has("light"):
+        problems.add(f"{where}.light", "a flat has a camera only (a uniformly lit white target)")
+    if role in ("dark", "flat"):
+        for key in ("flat", "bracket"):
+            if fields.has(key):
+                problems.add(f"{where}.{key}", f"only chart and sample shots have a {key}")
 
 
 def _read_shot_configuration(fields: _Fields, where: str, role: str, defaults: _SessionDefaults,
@@ -482,17 +543,27 @@ def _read_shot_configuration(fields: _Fields, where: str, role: str, defaults: _
     return None
 
 
+def shot_label(index: int, file=None) -> str:
+    """How messages name the `index`-th [[shots]] entry (from 0): as the file counts them, from 1, with its
+    file when it has one: "shot 4 (IMG_0004.CR2)"."""
+    return f"shot {index + 1} ({file})" if isinstance(file, str) and file else f"shot {index + 1}"
+
+
 def _read_shot(index: int, table, defaults: _SessionDefaults, seen_files: dict[str, int], problems: _Problems) -> Shot:
-    """One [[shots]] entry, its problems added to `problems`."""
-    where = f"shots[{index}]"
-    fields = _Fields(table, where, ("file", "role", "material", "split", "camera", "light", "chart", "sample", "exposure"),
-                     problems)  # fmt: skip
+    """One [[shots]] entry (`index` from 0), its problems added to `problems`."""
+    where = shot_label(index, table.get("file") if isinstance(table, dict) else None)
+    fields = _Fields(table, where, ("file", "role", "material", "split", "camera", "light", "chart", "sample", "exposure",
+                                    "flat", "bracket"), problems)  # fmt: skip
     file = fields.text("file", required=True)
     role = fields.text("role", required=True, choices=ROLES)
     material = fields.text("material")
     split = fields.text("split", choices=SPLITS)
     _check_shot_fields(fields, where, role, material, split, file, defaults, seen_files, index, problems)
     exposure = _read_exposure(fields.subtable("exposure") or {}, f"{where}.exposure", problems, required=False)
+    flat_camera = None
+    if role == "flat":
+        camera_table = _merge(defaults.camera, fields.subtable("camera"), _INTRINSIC_KEYS)
+        flat_camera = _read_camera(camera_table, f"{where}.camera" if fields.has("camera") else "camera", problems)
     return Shot(
         index=index,
         file=file or "",
@@ -501,12 +572,73 @@ def _read_shot(index: int, table, defaults: _SessionDefaults, seen_files: dict[s
         split=split if role == "sample" else None,
         configuration=_read_shot_configuration(fields, where, role, defaults, problems),
         exposure=ExposureOverride(**exposure),
+        flat_camera=flat_camera,
+        flat=fields.text("flat") if role in ("chart", "sample") else None,
+        bracket=_read_bracket(fields, where, file, defaults.root, problems) if role in ("chart", "sample") else (),
     )
 
 
+def _read_bracket(fields: _Fields, where: str, file, root: Path, problems: _Problems) -> tuple[str, ...]:
+    """A shot's `bracket`: the other exposures of its configuration, files of the session folder, each once."""
+    if not fields.has("bracket"):
+        return ()
+    value = fields.table["bracket"]
+    if not (isinstance(value, list) and value and all(isinstance(v, str) and v.strip() for v in value)):
+        fields._bad("bracket", "a non-empty list of file names (the shot's other exposures)")
+        return ()
+    for member in value:
+        if member == file:
+            problems.add(f"{where}.bracket", f"{member!r} is the shot's own file; list only its other exposures")
+        _session_file(member, f"{where}.bracket", root, problems)
+    for member in sorted({m for m in value if value.count(m) > 1}):
+        problems.add(f"{where}.bracket", f"{member!r} is listed twice; each exposure once")
+    return tuple(value)
+
+
+def _resolve_flats_and_brackets(shots: list[Shot], problems: _Problems) -> list[Shot]:
+    """Each chart and sample shot with the flat that applies to it: the one it names (which must be a flat
+    shot of the same camera), or else the only flat shot taken with its camera; and every bracket's files
+    checked against the other shots' (a file is one shot's exposure only)."""
+    flats = {shot.file: shot for shot in shots if shot.role == "flat"}
+    owners: dict[str, str] = {shot.file: shot_label(shot.index, shot.file) for shot in shots}
+    resolved = []
+    for shot in shots:
+        where = shot_label(shot.index, shot.file)
+        for member in shot.bracket:
+            if member in owners and owners[member] != where:
+                problems.add(f"{where}.bracket", f"{member!r} is already {owners[member]}'s exposure")
+            owners.setdefault(member, where)
+        camera = shot.configuration.camera if shot.configuration else None
+        if shot.role not in ("chart", "sample") or camera is None:
+            resolved.append(shot)
+            continue
+        flat = shot.flat
+        if flat is not None:
+            if flat not in flats:
+                known = ", ".join(sorted(flats)) or "none"
+                problems.add(f"{where}.flat", f"{flat!r} is not a flat shot of this session (role = \"flat\"; "
+                                              f"flats: {known})")  # fmt: skip
+            elif flats[flat].flat_camera is not None and flats[flat].flat_camera != camera:
+                problems.add(f"{where}.flat", f"{flat!r} was shot with another camera setting (position, target, up "
+                                              "or field of view differ): shoot a flat with this shot's camera")  # fmt: skip
+        else:
+            same_camera = [name for name, f in flats.items() if f.flat_camera == camera]
+            if len(same_camera) > 1:
+                problems.add(f"{where}.flat", f"missing: flats {', '.join(same_camera)} were all shot with this "
+                                              "shot's camera; name the one that applies")  # fmt: skip
+            flat = same_camera[0] if len(same_camera) == 1 else None
+        resolved.append(replace(shot, flat=flat))
+    return resolved
+
+
 def load_session(session_dir: str | Path) -> CaptureSession:
-    """Parse and validate SESSION_DIR/session.toml; raises ManifestError listing every problem."""
+    """Parse and validate SESSION_DIR/session.toml (`session_dir` may name the session.toml itself); raises
+    ManifestError listing every problem."""
     root = Path(session_dir).resolve()
+    if root.name == MANIFEST_NAME and root.is_file():
+        root = root.parent
+    elif root.is_file():
+        raise ManifestError(root, [f"not a session folder: name the folder that holds {MANIFEST_NAME}, or that file"])
     manifest_path = root / MANIFEST_NAME
     if not root.is_dir():
         raise ManifestError(manifest_path, [f"session folder {root} does not exist"])
@@ -535,9 +667,10 @@ def parse_session(raw_bytes: bytes, root: str | Path) -> CaptureSession:
     top = _Fields(
         data,
         "",
-        ("name", "reference_exposure", "apparatus", "camera", "light", "chart", "materials", "shots"),
+        ("name", "reference_exposure", "apparatus", "camera", "light", "chart", "materials", "shots", "sensor"),
         problems,
     )
+    sensor_noise = _read_sensor(top.subtable("sensor") or {}, problems)
     name = top.text("name", required=True)
     reference = _read_exposure(data.get("reference_exposure", {}), "reference_exposure", problems, required=True)
     apparatus = _Fields(data.get("apparatus", {}), "apparatus", ("sample_size_m",), problems)
@@ -557,6 +690,7 @@ def parse_session(raw_bytes: bytes, root: str | Path) -> CaptureSession:
                                 top.subtable("chart"))  # fmt: skip
     seen_files: dict[str, int] = {}
     shots = [_read_shot(index, table, defaults, seen_files, problems) for index, table in enumerate(raw_shots)]
+    shots = _resolve_flats_and_brackets(shots, problems)
 
     # A camera or light problem in the session defaults repeats for every shot: say it once.
     unique = list(dict.fromkeys(problems.items))
@@ -572,4 +706,13 @@ def parse_session(raw_bytes: bytes, root: str | Path) -> CaptureSession:
         sample_size_m=sample_size,
         materials=materials,
         shots=tuple(shots),
+        sensor_noise=sensor_noise,
     )
+
+
+def _read_sensor(table, problems: _Problems) -> SensorNoise:
+    """`[sensor]`: the noise model a bracket's merge weights by; the defaults where a field is not given."""
+    fields = _Fields(table, "sensor", ("electrons_per_dn", "read_noise_dn"), problems)
+    values = {key: fields.number(key, low=0.0, open_low=True) for key in ("electrons_per_dn", "read_noise_dn")
+              if fields.has(key)}  # fmt: skip
+    return SensorNoise(**{key: value for key, value in values.items() if value is not None})

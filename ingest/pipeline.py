@@ -25,12 +25,35 @@ from pathlib import Path
 import numpy as np
 
 from catalog import ImageRecord, ObjectStore, Workspace
+from catalog.worker_lifetime import die_with_parent
+from configuration import Camera, CameraIntrinsics
 from ingest.exposure import checked_exposure, exposure_scale
+from ingest.flat_field import (
+    FLAT_MAX_NOISE,
+    FLAT_POLYNOMIAL_DEGREE,
+    divide_by_flat,
+    flat_field_from_image,
+    sample_centre_pixel,
+)
+from ingest.hdr_merge import BracketExposure, SensorNoise, merge_exposures
 from ingest.manifest import CaptureSession, Exposure, ExposureOverride, Shot
 from ingest.raw_decode import CLIP_FRACTION, LinearImage, RawDecodeError, RawFile, read_regular_file
+from ingest.undistortion import undistort_linear_image
 
 RECIPE_VERSION = 1
 _DARK_MATCH_TOLERANCE = 0.01
+_FLAT_APERTURE_TOLERANCE = 0.01  # vignetting changes with the aperture: a flat applies at its own f-number
+
+
+@dataclass(frozen=True)
+class FlatFrame:
+    """An ingested flat shot whose gain map (the store's object `gain_sha256`) other shots are divided by."""
+
+    file: str
+    raw_sha256: str
+    gain_sha256: str
+    f_number: float
+    image_id: int
 
 
 @dataclass(frozen=True)
@@ -58,6 +81,12 @@ class ShotTask:
     override: ExposureOverride
     darks: tuple[DarkFrame, ...]
     known: frozenset[tuple[str, str]]  # (raw_sha256, recipe json) already in the catalogue
+    bracket: tuple[tuple[str, str], ...] = ()  # the shot's other exposures, (file, path) each, merged to HDR
+    sensor_noise: SensorNoise = field(default_factory=SensorNoise)  # what the merge weights by
+    flat: FlatFrame | None = None  # the flat it is divided by
+    flat_error: str | None = None  # why its flat cannot be applied (the flat failed): the shot fails with it
+    flat_camera: Camera | None = None  # for a flat shot: its camera, which says where the sample's centre lies
+    lens: CameraIntrinsics | None = None  # its camera's calibrated lens: the image is undistorted last
 
 
 @dataclass(frozen=True)
@@ -82,6 +111,8 @@ class ShotResult:
     seconds: float = 0.0
     error: str | None = None
     warnings: tuple[str, ...] = ()  # what about its exposure looks wrong, though it was used
+    flat: FlatFrame | None = None  # the flat it was divided by
+    bracket: tuple[str, ...] = ()  # the other exposures merged with it
 
 
 @dataclass
@@ -98,6 +129,12 @@ class ShotOutcome:
     dark: str | None = None
     error: str | None = None
     warning: str | None = None  # e.g. an implausible exposure that was used; the table's note shows it
+    iso: float | None = None  # the exposure it was normalised from (the file's, or the manifest's)
+    exposure_s: float | None = None
+    f_number: float | None = None
+    no_dark: str | None = None  # why a chart or sample shot had no dark frame subtracted; None when it had one
+    flat: str | None = None  # the flat shot it was divided by
+    bracket: list[str] | None = None  # the other exposures merged with it into one HDR image
 
 
 @dataclass
@@ -128,51 +165,118 @@ def recipe_key(recipe: dict) -> str:
     return json.dumps(recipe, sort_keys=True)
 
 
-def decode_shot(task: ShotTask) -> tuple[ShotResult, LinearImage | None]:
-    """Read, identify and decode one shot; the image is None when it failed or is already catalogued."""
-    started = time.perf_counter()
+def _read_member(file: str, path: str, main: bool) -> bytes:
+    """The bytes of one exposure's raw file; RawDecodeError with the cause (a bracket member's named)."""
+    where = "" if main else f"bracket {file!r}: "
     try:
-        data = read_regular_file(task.path)  # a FIFO or a device is refused before it is opened for reading
+        return read_regular_file(path)  # a FIFO or a device is refused before it is opened for reading
     except FileNotFoundError:
-        return ShotResult(task.index, error=f"not found in {Path(task.path).parent}"), None
+        raise RawDecodeError(f"{where}not found in {Path(path).parent}") from None
     except OSError as error:
-        return ShotResult(task.index, error=f"cannot read: {error.strerror or error}"), None
+        raise RawDecodeError(f"{where}cannot read: {error.strerror or error}") from None
     except RawDecodeError as error:
-        return ShotResult(task.index, error=str(error)), None
-    raw_sha256 = hashlib.sha256(data).hexdigest()
+        raise RawDecodeError(f"{where}{error}") from None
+
+
+def _check_flat_aperture(task: ShotTask, file: str, exposure: Exposure) -> None:
+    flat = task.flat
+    if flat is not None and abs(exposure.f_number - flat.f_number) > _FLAT_APERTURE_TOLERANCE * flat.f_number:
+        raise ValueError(f"flat {flat.file!r} was shot at f/{flat.f_number:g}, {file!r} at f/{exposure.f_number:g}: "
+                         f"vignetting changes with the aperture; shoot a flat at f/{exposure.f_number:g} and name it "
+                         "with flat = \"...\"")  # fmt: skip
+
+
+def _recipe(task: ShotTask, exposure: Exposure, dark: DarkFrame | None, members: list[dict]) -> dict:
+    """What the image is made of, beyond its raw bytes: a change in any of it makes a new image version. The
+    flat and bracket entries appear only when used, so images made without them keep their recipes."""
+    recipe = {
+        "version": RECIPE_VERSION,
+        "demosaic": task.demosaic,
+        "clip_fraction": CLIP_FRACTION,
+        "exposure": asdict(exposure),
+        "reference_exposure": asdict(task.reference),
+        "dark_raw_sha256": dark.raw_sha256 if dark else None,
+    }
+    if task.flat_camera is not None:
+        recipe["flat_field"] = {"degree": FLAT_POLYNOMIAL_DEGREE, "max_noise": FLAT_MAX_NOISE,
+                                "camera": asdict(task.flat_camera)}  # fmt: skip
+    if task.flat is not None:
+        recipe["flat"] = {"file": task.flat.file, "raw_sha256": task.flat.raw_sha256,
+                          "gain_sha256": task.flat.gain_sha256}  # fmt: skip
+    if members:
+        recipe["bracket"] = members
+        recipe["sensor_noise"] = asdict(task.sensor_noise)
+    if task.lens is not None and task.lens.is_distorted and task.flat_camera is None:
+        recipe["undistortion"] = asdict(task.lens)
+    return recipe
+
+
+def decode_shot(task: ShotTask) -> tuple[ShotResult, LinearImage | None]:
+    """Read, identify and decode one shot (each exposure of its bracket, merged; divided by its flat; or, for a
+    flat shot, its gain map); the image is None when it failed or is already catalogued."""
+    started = time.perf_counter()
+    if task.flat_error is not None:
+        return ShotResult(task.index, error=task.flat_error), None
+    files = [(task.file, task.path), *task.bracket]
+    raws: list[RawFile] = []
+    raw_sha256, raw_bytes = "", 0
     try:
-        with RawFile(data, task.file) as raw:
-            exposure, warnings = checked_exposure(raw.exposure, task.override)
-            dark = _match_dark(exposure, task.darks)
-            recipe = {
-                "version": RECIPE_VERSION,
-                "demosaic": task.demosaic,
-                "clip_fraction": CLIP_FRACTION,
-                "exposure": asdict(exposure),
-                "reference_exposure": asdict(task.reference),
-                "dark_raw_sha256": dark.raw_sha256 if dark else None,
-            }
-            scale = exposure_scale(exposure, task.reference)
-            result = ShotResult(
-                task.index,
-                raw_sha256=raw_sha256,
-                raw_bytes=len(data),
-                recipe=recipe,
-                exposure=exposure,
-                scale=scale,
-                dark=dark,
-                already_known=(raw_sha256, recipe_key(recipe)) in task.known,
-                warnings=warnings,
-            )
-            if result.already_known:
-                return result, None
-            if dark is not None:
-                with RawFile.open(dark.path) as dark_raw:
-                    raw.subtract_dark(dark_raw)
-            image = raw.decode(task.demosaic, scale=scale)
+        opened = []  # (file, RawFile, exposure, dark) of every exposure, the shot's own file first
+        warnings: list[str] = []
+        for position, (file, path) in enumerate(files):
+            data = _read_member(file, path, position == 0)
+            if position == 0:
+                raw_sha256, raw_bytes = hashlib.sha256(data).hexdigest(), len(data)
+            try:
+                raws.append(RawFile(data, file))
+            except RawDecodeError as error:
+                raise RawDecodeError(f"bracket {file!r}: {error}" if position else str(error)) from None
+            exposure, notes = checked_exposure(raws[-1].exposure, task.override)
+            warnings += [f"{file}: {note}" if position else note for note in notes]
+            _check_flat_aperture(task, file, exposure)
+            member_sha256 = hashlib.sha256(data).hexdigest()
+            opened.append((file, raws[-1], exposure, _match_dark(exposure, task.darks), member_sha256))
+        exposure, dark = opened[0][2], opened[0][3]
+        members = [{"file": file, "raw_sha256": sha, "exposure": asdict(e), "dark_raw_sha256": d.raw_sha256 if d else None}
+                   for file, _, e, d, sha in opened[1:]]  # fmt: skip
+        recipe = _recipe(task, exposure, dark, members)
+        is_flat = task.flat_camera is not None
+        scale = 1.0 if is_flat else exposure_scale(exposure, task.reference)  # a flat stays a fraction of the range
+        result = ShotResult(task.index, raw_sha256=raw_sha256, raw_bytes=raw_bytes, recipe=recipe, exposure=exposure,
+                            scale=scale, dark=dark, already_known=(raw_sha256, recipe_key(recipe)) in task.known,
+                            warnings=tuple(warnings), flat=task.flat,
+                            bracket=tuple(file for file, *_ in opened[1:]))  # fmt: skip
+        if result.already_known:
+            return result, None
+        exposures = []
+        for file, member_raw, member_exposure, member_dark, _ in opened:
+            if member_dark is not None:
+                with RawFile.open(member_dark.path) as dark_raw:
+                    member_raw.subtract_dark(dark_raw)
+            member_scale = scale if is_flat else exposure_scale(member_exposure, task.reference)
+            exposures.append(BracketExposure(member_raw.decode(task.demosaic, scale=member_scale), member_scale,
+                                             member_exposure.iso, _level_range_dn(member_raw), file))  # fmt: skip
+        image = merge_exposures(exposures, task.sensor_noise).image if len(exposures) > 1 else exposures[0].image
+        if is_flat:
+            height, width = image.clipped.shape
+            flat = flat_field_from_image(image, sample_centre_pixel(task.flat_camera, (width, height)), name=task.file)
+            image = LinearImage(rgb=flat.gain, clipped=image.clipped)
+        elif task.flat is not None:
+            gain = ObjectStore(task.store_root).get(task.flat.gain_sha256)["RGB"]
+            image = divide_by_flat(image, gain, flat_name=task.flat.file)
+        if not is_flat:  # a flat stays in the sensor's geometry, as the shots it divides are until here
+            image = undistort_linear_image(image, task.lens)
     except (RawDecodeError, ValueError) as error:
-        return ShotResult(task.index, raw_sha256=raw_sha256, raw_bytes=len(data), error=str(error)), None
+        return ShotResult(task.index, raw_sha256=raw_sha256, raw_bytes=raw_bytes, error=str(error)), None
+    finally:
+        for opened_raw in raws:
+            opened_raw.close()
     return replace(result, seconds=time.perf_counter() - started), image
+
+
+def _level_range_dn(raw: RawFile) -> float:
+    """The DN range a decoded value of 1 stands for (white - min black), as `RawFile.decode` scales by."""
+    return raw.white_level - float(raw.black_levels.min())
 
 
 def store_shot(task: ShotTask, result: ShotResult, image: LinearImage | None) -> ShotResult:
@@ -235,7 +339,9 @@ def _run_tasks(tasks: list[ShotTask], jobs: int) -> Iterable[ShotResult]:
                 yield pending.result()
         return
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context) as pool:
+    # Workers die with this process, even SIGKILLed (catalog.worker_lifetime); started from this thread.
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context,
+                             initializer=die_with_parent, initargs=(os.getpid(),)) as pool:  # fmt: skip
         with _one_openmp_thread_per_worker():  # workers start during the submits
             futures = {pool.submit(ingest_shot, task): task for task in tasks}
         for future in as_completed(futures):
@@ -274,7 +380,16 @@ def ingest_session(
     *,
     on_progress: Callable[[ShotOutcome], None] | None = None,
 ) -> IngestReport:
-    """Ingest every shot of `session` as `settings` says; failed shots are reported, the good ones kept."""
+    """Ingest every shot of `session` as `settings` says; failed shots are reported, the good ones kept. A
+    second ingest of the session meanwhile waits for this one (the workspace's stage lock, one line on
+    stderr), then finds its shots `unchanged`."""
+    with workspace.stage_lock(session.name, "ingest"):
+        return _ingest_locked(session, workspace, settings, on_progress=on_progress)
+
+
+def _ingest_locked(session: CaptureSession, workspace: Workspace, settings: IngestSettings, *,
+                   on_progress: Callable[[ShotOutcome], None] | None) -> IngestReport:  # fmt: skip
+    """`ingest_session`'s work, under the session's ingest lock: planned from what the catalogue holds now."""
     demosaic, compression, jobs = settings.demosaic, settings.compression, settings.jobs
     started = time.perf_counter()
     workspace.objects.sweep_temporaries()
@@ -310,19 +425,36 @@ def ingest_session(
             override=shot.exposure,
             darks=tuple(darks[i] for i in sorted(darks)) if shot.role != "dark" else (),
             known=known,
+            bracket=tuple((member, str(session.root / member)) for member in shot.bracket),
+            sensor_noise=session.sensor_noise,
+            flat=flats.get(shot.flat) if shot.flat else None,
+            flat_error=_flat_error(shot, flats, flat_errors),
+            flat_camera=shot.flat_camera if shot.role == "flat" else None,
+            lens=shot.configuration.camera.intrinsics if shot.configuration else None,
         )
 
-    for dark_phase in (True, False):
-        shots = [shot for shot in session.shots if (shot.role == "dark") == dark_phase]
+    # Dark frames first (every other shot may subtract one), then flats (divided into the rest), then the rest.
+    flats: dict[str, FlatFrame] = {}
+    flat_errors: dict[str, str] = {}
+    for phase in ("dark", "flat", "photograph"):
+        shots = [shot for shot in session.shots if _phase(shot) == phase]
         previous = {shot.index: workspace.images.newest_raw(session_id, shot.file) for shot in shots}
         for result in _run_tasks([make_task(shot) for shot in shots], jobs):
             shot = by_index[result.index]
             outcome, image_id = _record(workspace, shot_ids[shot.index], session_id, shot, result, previous[shot.index])
+            if phase != "dark" and outcome.status != "failed" and outcome.dark is None:
+                outcome.no_dark = _why_no_dark(session, result.exposure, darks.values())
             outcomes[shot.index] = outcome
-            if dark_phase and image_id is not None:
+            if phase == "dark" and image_id is not None:
                 darks[shot.index] = DarkFrame(
                     shot.file, str(session.root / shot.file), result.raw_sha256, result.exposure, image_id
                 )
+            if phase == "flat":
+                if image_id is None:
+                    flat_errors[shot.file] = outcome.error or "failed"
+                else:
+                    flats[shot.file] = FlatFrame(shot.file, result.raw_sha256, outcome.image, result.exposure.f_number,
+                                                 image_id)  # fmt: skip
             if on_progress:
                 on_progress(outcome)
     return IngestReport(
@@ -370,6 +502,7 @@ def _record(
                 clipped_fraction=result.clipped_fraction,
                 dark_image_id=result.dark.image_id if result.dark else None,
                 seconds=result.seconds,
+                flat_image_id=result.flat.image_id if result.flat else None,
             )
         workspace.images.add(record)
         mine = workspace.images.find(shot_id, result.raw_sha256, result.recipe)
@@ -383,5 +516,34 @@ def _record(
         changed=previous_raw is not None and previous_raw != result.raw_sha256,
         dark=result.dark.file if result.dark else None,
         warning="; ".join(result.warnings) or None,
+        iso=result.exposure.iso,
+        exposure_s=result.exposure.exposure_s,
+        f_number=result.exposure.f_number,
+        flat=result.flat.file if result.flat else None,
+        bracket=list(result.bracket) or None,
     )
     return outcome, mine.id
+
+
+def _phase(shot: Shot) -> str:
+    """Which of ingest's three passes decodes `shot`: dark frames, flats, then every photograph."""
+    return shot.role if shot.role in ("dark", "flat") else "photograph"
+
+
+def _flat_error(shot: Shot, flats: dict[str, FlatFrame], flat_errors: dict[str, str]) -> str | None:
+    """Why `shot`'s flat cannot be applied (the flat shot failed), or None."""
+    if shot.flat is None or shot.role == "flat" or shot.flat in flats:
+        return None
+    return f"its flat {shot.flat!r} was not ingested ({flat_errors.get(shot.flat, 'not found in the session')})"
+
+
+def _why_no_dark(session: CaptureSession, exposure: Exposure, darks: Iterable[DarkFrame]) -> str:
+    """Why a shot at `exposure` had no dark frame subtracted (`darks`: the session's ingested ones)."""
+    darks = list(darks)
+    if not any(shot.role == "dark" for shot in session.shots):
+        return "the session has no dark frames"
+    if not darks:
+        return "none of the session's dark frames was ingested"
+    theirs = "; ".join(f"{dark.file}: ISO {dark.exposure.iso:g}, {dark.exposure.shutter}" for dark in darks)
+    return (f"no dark frame at ISO {exposure.iso:g} and {exposure.shutter} (within "
+            f"{100 * _DARK_MATCH_TOLERANCE:g}%; the session's: {theirs})")  # fmt: skip

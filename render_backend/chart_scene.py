@@ -17,6 +17,7 @@ import numpy as np
 
 from configuration import Configuration, Spectrum
 from render_backend.light_spectrum import VISIBLE_NM, spectral_power
+from render_backend.scene import perspective_sensor
 
 # The patch area's share of the chart and each patch's margin (of the pitch), as on the classic chart.
 PATCH_AREA = (0.93, 0.91)
@@ -36,15 +37,14 @@ class ChartRender:
 
 
 def project_points(configuration: Configuration, resolution: tuple[int, int], points: np.ndarray) -> np.ndarray:
-    """World points (N x 3) to pixel coordinates (N x 2; x right, y down, pixel centres at +0.5)."""
-    position, forward, right, up = configuration.camera.basis()
-    width, height = resolution
-    tan_half = math.tan(math.radians(configuration.camera.fov_deg) / 2)
-    relative = np.asarray(points, float) - position
-    depth = relative @ forward
-    ndc_x = (relative @ right) / depth / tan_half
-    ndc_y = (relative @ up) / depth / (tan_half * height / width)
-    return np.column_stack([(ndc_x + 1) / 2 * width, (1 - ndc_y) / 2 * height])
+    """World points (N x 3) to pixel coordinates (N x 2; x right, y down, pixel centres at +0.5) through the
+    camera's pinhole (`Camera.pinhole_matrix`: its intrinsics' principal point and focal length, as renders)."""
+    rotation, translation = configuration.camera.world_to_camera()
+    matrix = configuration.camera.pinhole_matrix(resolution)
+    camera = np.asarray(points, float) @ rotation.T + translation
+    x = matrix[0, 0] * camera[:, 0] / camera[:, 2] + matrix[0, 2] + 0.5
+    y = matrix[1, 1] * camera[:, 1] / camera[:, 2] + matrix[1, 2] + 0.5
+    return np.column_stack([x, y])
 
 
 def patch_corners_world(configuration: Configuration) -> np.ndarray:
@@ -122,15 +122,9 @@ def render_chart(configuration: Configuration, resolution: tuple[int, int], refl
         {
             "type": "scene",
             "integrator": {"type": "path", "max_depth": 3},
-            "sensor": {
-                "type": "perspective",
-                "fov": camera.fov_deg,
-                "fov_axis": "x",
-                "to_world": mi.ScalarTransform4f().look_at(origin=camera.position, target=camera.target, up=camera.up),
-                "film": {"type": "hdrfilm", "width": resolution[0], "height": resolution[1], "pixel_format": "rgb",
-                         "rfilter": {"type": "box"}},
-                "sampler": {"type": "independent", "sample_count": spp},
-            },
+            "sensor": perspective_sensor(mi, camera, resolution, spp=spp, length=float,
+                                         film={"type": "hdrfilm", "width": resolution[0], "height": resolution[1],
+                                               "pixel_format": "rgb", "rfilter": {"type": "box"}}),
             "light": {"type": "point", "position": list(light.position),
                       "intensity": light_spectrum_dict(mi, light.spectrum, light.intensity_w_sr)},
             **shapes,

@@ -6,9 +6,11 @@ becomes RGB here for the RGB variants.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from configuration import Configuration, Light, Spectrum
+from configuration import Camera, Configuration, Light, Spectrum
 from configuration.vocabulary import REC709_LUMINANCE
 from render_backend.light_spectrum import VISIBLE_NM, spectral_power
 from render_backend.quality import Quality
@@ -44,6 +46,29 @@ def move_light(mi, scene, light: Light) -> None:
     values.update()
 
 
+def perspective_sensor(mi, camera: Camera, resolution: tuple[int, int], *, film: dict, spp: int,
+                       length=to_scene) -> dict:  # fmt: skip
+    """Mitsuba's `perspective` sensor for `camera` at `resolution` (width, height): the field of view and
+    principal point of `camera.pinhole_matrix` (a calibrated lens's undistorted pinhole; square pixels, as
+    Mitsuba's), so renders land where `chart_scene.project_points` projects. `length` maps metres to the
+    scene's units (millimetres by default; the chart scene is in metres)."""
+    width, height = resolution
+    matrix = camera.pinhole_matrix(resolution)
+    # Mitsuba adds the offset (a share of the film) to each pixel's sample: the axis ray then leaves the
+    # pixel at (0.5 - offset) x size, the principal point in pixel-corner coordinates (OpenCV's + 0.5).
+    return {
+        "type": "perspective",
+        "fov": math.degrees(2.0 * math.atan(width / (2.0 * matrix[0, 0]))),
+        "fov_axis": "x",
+        "principal_point_offset_x": 0.5 - (matrix[0, 2] + 0.5) / width,
+        "principal_point_offset_y": 0.5 - (matrix[1, 2] + 0.5) / height,
+        "to_world": mi.ScalarTransform4f().look_at(origin=[length(v) for v in camera.position],
+                                                   target=[length(v) for v in camera.target], up=camera.up),
+        "film": film,
+        "sampler": {"type": "independent", "sample_count": spp},
+    }  # fmt: skip
+
+
 def build_scene(
     mi,
     configuration: Configuration,
@@ -61,25 +86,12 @@ def build_scene(
     the same estimator, with gradients). `film` and `intensity` (plugin dicts, intensity in scene units)
     replace the linear-RGB film and the light's RGB intensity, e.g. for a spectral camera."""
     camera, light = configuration.camera, configuration.light
-    origin, target = [to_scene(v) for v in camera.position], [to_scene(v) for v in camera.target]
+    film = film or {"type": "hdrfilm", "width": resolution[0], "height": resolution[1], "pixel_format": "rgb",
+                    "rfilter": {"type": "box"}}  # fmt: skip
     scene = {
         "type": "scene",
         "integrator": {"type": integrator, "max_depth": quality.max_depth},
-        "sensor": {
-            "type": "perspective",
-            "fov": camera.fov_deg,
-            "fov_axis": "x",
-            "to_world": mi.ScalarTransform4f().look_at(origin=origin, target=target, up=camera.up),
-            "film": film
-            or {
-                "type": "hdrfilm",
-                "width": resolution[0],
-                "height": resolution[1],
-                "pixel_format": "rgb",
-                "rfilter": {"type": "box"},
-            },
-            "sampler": {"type": "independent", "sample_count": spp},
-        },
+        "sensor": perspective_sensor(mi, camera, resolution, film=film, spp=spp),
         "light": {
             "type": "point",
             "position": [to_scene(v) for v in light.position],

@@ -22,13 +22,11 @@ from render_backend.quality import Quality
 def _camera_rays(configuration: Configuration, resolution: tuple[int, int], samples: int = 9):
     """World-space rays through a grid of points spanning the image (corners and edges included)."""
     camera = configuration.camera
-    position, forward, right, true_up = camera.basis()
     width, height = resolution
-    half_w = math.tan(math.radians(camera.fov_deg) / 2)
-    half_h = half_w * height / width
-    u, v = np.meshgrid(np.linspace(-1, 1, samples), np.linspace(-1, 1, samples))
-    directions = forward + (u.ravel()[:, None] * half_w) * right + (v.ravel()[:, None] * half_h) * true_up
-    return position, directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    u, v = np.meshgrid(np.linspace(0, width, samples), np.linspace(0, height, samples))
+    # The pinhole renders use: an off-centre principal point widens the view on one side.
+    directions = camera.ray_directions(resolution, np.column_stack([u.ravel(), v.ravel()]))
+    return np.asarray(camera.position, float), directions
 
 
 def visible_region(configuration: Configuration, resolution: tuple[int, int]) -> Region:

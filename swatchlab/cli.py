@@ -10,6 +10,7 @@ demo builds the same objects itself.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import math
 import os
@@ -23,34 +24,95 @@ from pathlib import Path
 from tqdm import tqdm
 
 from catalog import Workspace, default_workspace_path
-from catalog.database import WorkspaceError
+from catalog.database import DATABASE_NAME, WorkspaceError
 from catalog.exr_io import COMPRESSIONS
+from configuration.vocabulary import MODEL_NAMES
 from fit.settings import FitSettings
 from ingest import IngestSettings
+from ingest.manifest import shutter_text
 from render_backend.quality import QUALITIES
 from render_backend.settings import TARGET_NOISE_MAX_SPP, RenderSettings
 from swatchlab.executors import DEFAULT_RETRIES
-from swatchlab.sessions.calibration import CalibrateSettings
+from swatchlab.sessions.calibration import CalibrateSettings, geometry_line
 from swatchlab.sessions.comparison import CompareSettings
 
-EXIT_OK, EXIT_SOME_FAILED, EXIT_INVALID = 0, 1, 2
+# The exit statuses (the README's table): 0 all done; 1 some of the work failed or could not start (each
+# cause one line on stderr); 2 the command line or the manifest is invalid (nothing done); 3 the gallery
+# cannot listen on its address (the port is in use); 130 interrupted.
+EXIT_OK, EXIT_SOME_FAILED, EXIT_INVALID, EXIT_ADDRESS_IN_USE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+USER_HELP = """\
+swatchlab calibrates photographs of fabric samples and a ColorChecker taken on a
+measurement apparatus, renders each photographed configuration with three fabric
+appearance models (Mitsuba 3), fits a material's fiber parameters to its
+photographs, and measures every render against its photograph.
+
+The usual order, on one capture session (a folder with session.toml and the raw files):
+
+  swatchlab ingest path/to/session        decode the raw files into the workspace
+  swatchlab calibrate SESSION             solve the colour matrix from the chart shot
+  swatchlab fit SESSION --material M      fit a material's fiber parameters (optional)
+  swatchlab render SESSION                render every sample shot's configuration
+  swatchlab compare SESSION               metrics and error images, render against photo
+  swatchlab serve                         browse photographs and renders side by side
+
+SESSION is the name in the manifest (ingest prints it). `swatchlab demo` runs it all
+on a built-in session. `swatchlab COMMAND --help` lists a command's options."""
+
+USER_EPILOG = """\
+workspace: every result goes into one workspace folder (a catalogue, catalog.sqlite,
+and the images it names): --workspace DIR, before or after the command, else
+$SWATCHLAB_WORKSPACE, else ./swatchlab-workspace. Only ingest and demo create one;
+the other commands refuse a folder that holds no workspace.
+
+exit status: 0 all done; 1 some of the work failed or could not start (one line on
+stderr for each cause); 2 invalid command line or manifest (nothing done); 3 serve
+(or demo's gallery) cannot listen on its address; 130 interrupted (what was
+catalogued is whole: run the command again to finish)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr, naming the command and where to look."""
+
+    def error(self, message: str):
+        self.exit(EXIT_INVALID, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+JOBS_AUTO = "auto"  # --jobs's default: as many as the usable cores
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity, which a container or `taskset` narrows)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 @dataclass(frozen=True)
 class RunOn:
-    """Where a stage's jobs run (`swatchlab.executors.executor_for`): `jobs` worker processes (None or 1: in
-    this process), or the Dask cluster at `scheduler`; `retries` more attempts for a job that fails."""
+    """Where a stage's jobs run (`swatchlab.executors.executor_for`): `jobs` worker processes (`JOBS_AUTO`:
+    the usable cores; 1: in this process), or the Dask cluster at `scheduler`; `retries` more attempts for a
+    job that fails."""
 
-    jobs: int | None = None
+    jobs: int | str = JOBS_AUTO
     scheduler: str | None = None
     retries: int = DEFAULT_RETRIES
+
+    @property
+    def workers(self) -> int:
+        """How many jobs run at once here: `jobs`, with auto as the usable cores."""
+        return usable_cores() if self.jobs == JOBS_AUTO else self.jobs
+
+    def describe(self) -> str:
+        """Where the jobs run, for the progress line: "in this process", "in 2 worker processes", ..."""
+        if self.scheduler:
+            return f"on the Dask cluster at {self.scheduler}"
+        return "in this process" if self.workers == 1 else f"in {self.workers} worker processes"
 
     def executor(self, command: str):
         """The executor these options ask for, or None after printing why it cannot start (`command: ...`)."""
         from swatchlab.executors import executor_for
 
         try:
-            return executor_for(self.jobs, self.scheduler)
+            return executor_for(self.workers, self.scheduler)
         except (RuntimeError, ValueError) as error:
             print(f"{command}: {error}", file=sys.stderr)
             return None
@@ -66,6 +128,12 @@ def _table(rows: list[list[str]], header: list[str]) -> str:
     return "\n".join(lines)
 
 
+def _progress(line: str) -> None:
+    """One line on stderr at once: every long command says what it is doing before its first slow step (the
+    progress bars show only on a terminal)."""
+    print(line, file=sys.stderr, flush=True)
+
+
 class WorkspaceUnusable(Exception):
     """The workspace a command names cannot be opened; the message is one line (`main` prints it, exit 1)."""
 
@@ -74,12 +142,25 @@ def _workspace_root(args) -> Path:
     return args.workspace if args.workspace is not None else default_workspace_path()
 
 
-def _open_workspace(args, *, sweep: bool = True) -> Workspace:
-    """The workspace --workspace names, opened to write (made when missing), the temp files of writers that
-    died swept first unless `sweep` is False (`check`, which names them instead). One that cannot be opened
-    (a file, a folder this user cannot write, a catalogue of a newer schema or not SQLite):
-    `WorkspaceUnusable`, one line."""
+def _existing_workspace(root: Path) -> Path:
+    """`root` when it holds a workspace's catalogue; else `WorkspaceUnusable` (a mistyped --workspace is not
+    made: only ingest and demo create a workspace)."""
+    if root.is_dir() and (root / DATABASE_NAME).is_file():
+        return root
+    what = (f"does not exist (no {DATABASE_NAME})" if not root.exists() else "is a file, not a folder"
+            if not root.is_dir() else f"holds no catalogue (no {DATABASE_NAME})")  # fmt: skip
+    raise WorkspaceUnusable(f"workspace {root} {what}; swatchlab ingest creates one, or name yours with --workspace")
+
+
+def _open_workspace(args, *, sweep: bool = True, create: bool = False) -> Workspace:
+    """The workspace --workspace names, opened to write, the temp files of writers that died swept first
+    unless `sweep` is False (`check`, which names them instead). Made when missing only with `create`
+    (ingest, demo); else a folder without a catalogue is refused. One that cannot be opened (a file, a
+    folder this user cannot write, a catalogue of a newer schema or not SQLite): `WorkspaceUnusable`, one
+    line."""
     root = _workspace_root(args)
+    if not create:
+        _existing_workspace(root)
     workspace = None
     try:
         workspace = Workspace(root)
@@ -105,33 +186,48 @@ def _print_ingest(report) -> None:
             note = "file changed since the last ingest: new image version"
         if outcome.dark:
             note = (note + "; " if note else "") + f"dark {outcome.dark} subtracted"
+        if outcome.no_dark:
+            note = (note + "; " if note else "") + f"no dark frame subtracted: {outcome.no_dark}"
         if outcome.warning:
             note = (note + "; " if note else "") + f"warning: {outcome.warning}"
+        known = outcome.iso is not None
         rows.append(
             [
                 outcome.file,
                 outcome.status,
+                f"{outcome.iso:g}" if known else "",
+                shutter_text(outcome.exposure_s) if known else "",
+                f"f/{outcome.f_number:g}" if known else "",
                 f"{outcome.scale:.4g}" if outcome.scale is not None else "",
                 f"{100 * outcome.clipped_fraction:.2f}%" if outcome.clipped_fraction is not None else "",
                 (outcome.image or "")[:12],
                 note,
             ]
         )
-    print(_table(rows, ["file", "status", "scale", "clipped", "image", "note"]))
+    print(_table(rows, ["file", "status", "ISO", "shutter", "aperture", "scale", "clipped", "image", "note"]))
     done = len(report.shots) - report.failed
     print(f"\n{report.session}: {done} of {len(report.shots)} shots in the workspace ({report.seconds:.1f} s)")
 
 
-def _ingest_stage(session_dir: Path, workspace: Workspace, settings: IngestSettings, as_json: bool):
-    """(exit status, the session's name or None, the JSON report or None); prints the table unless `as_json`."""
-    from ingest import ManifestError, ingest_session, load_session
+def _load_manifest(session_path: Path):
+    """The `CaptureSession` of a session folder (or of its session.toml), or None after listing every
+    problem of its manifest on stderr: the caller exits 2 before it opens or makes a workspace."""
+    from ingest import ManifestError, load_session
 
     try:
-        session = load_session(session_dir)
+        return load_session(session_path)
     except ManifestError as error:
         print(f"ingest: invalid manifest, nothing was written ({len(error.problems)} problem(s)):", file=sys.stderr)
         print(str(error), file=sys.stderr)
-        return EXIT_INVALID, None, None
+        return None
+
+
+def _ingest_stage(session, workspace: Workspace, settings: IngestSettings, as_json: bool):
+    """(exit status, the JSON report or None) of ingesting `session` (a loaded `CaptureSession`); prints the
+    table unless `as_json`."""
+    from ingest import ingest_session
+
+    _progress(f"ingest {session.name}: {len(session.shots)} shots from {session.root}, {RunOn(jobs=settings.jobs).describe()}")
     with tqdm(
         total=len(session.shots), unit="shot", desc=f"ingest {session.name}", file=sys.stderr, disable=None
     ) as bar:
@@ -141,19 +237,27 @@ def _ingest_stage(session_dir: Path, workspace: Workspace, settings: IngestSetti
     for outcome in report.shots:
         if outcome.status == "failed":
             print(f"ingest: {outcome.file}: {outcome.error}", file=sys.stderr)
-    return (EXIT_SOME_FAILED if report.failed else EXIT_OK), session.name, report.to_dict()
+    return (EXIT_SOME_FAILED if report.failed else EXIT_OK), report.to_dict()
 
 
 def _render_stage(workspace: Workspace, session: str, model: str, settings: RenderSettings, run_on: RunOn,
-                  as_json: bool):  # fmt: skip
+                  as_json: bool, *, resolution: tuple[int, int] | None = None, max_width: int | None = None,
+                  output: Path | None = None):  # fmt: skip
     """(exit status, the JSON report or None): `model` ("all": every one) renders the session as `settings`
-    says, on the executor `run_on` asks for; prints the table unless `as_json`."""
-    from render_backend.mitsuba_setup import RenderSetupError
+    says (at the photographs' size, or a quick look's: `resolution`, `max_width`), on the executor `run_on`
+    asks for; with `output`, writes each render there as SHOT_MODEL.exr; prints the table unless `as_json`."""
     from render_backend.models.registry import MODELS
-    from swatchlab.sessions.rendering import RenderJobError, outcomes_to_dict, render_session
 
     models = list(MODELS) if model == "all" else [model]
     total = len(models) * sum(row.role == "sample" for row in workspace.images.of_session(session))
+    size = (f"{resolution[0]}x{resolution[1]}" if resolution else f"at most {max_width} px wide" if max_width
+            else "the photographs' size")  # fmt: skip
+    _progress(f"render {session}: {total} render(s), {', '.join(models)} at {settings.quality_name} quality,"
+              f" {size}, {run_on.describe()}")  # fmt: skip
+
+    from render_backend.mitsuba_setup import RenderSetupError
+    from swatchlab.sessions.rendering import RenderJobError, outcomes_to_dict, render_session
+
     outcomes, skipped = [], []
 
     def skip(file: str, why: str) -> None:
@@ -168,7 +272,7 @@ def _render_stage(workspace: Workspace, session: str, model: str, settings: Rend
             for one in models:
                 outcomes += render_session(workspace, session, model=one, settings=settings, executor=executor,
                                            retries=run_on.retries, on_progress=lambda outcome: bar.update(1),
-                                           on_skip=skip)  # fmt: skip
+                                           on_skip=skip, resolution=resolution, max_width=max_width)  # fmt: skip
     except (RenderJobError, RenderSetupError) as error:
         print(f"render: {error}", file=sys.stderr)
         return EXIT_SOME_FAILED, None
@@ -182,22 +286,38 @@ def _render_stage(workspace: Workspace, session: str, model: str, settings: Rend
     failed = [o for o in outcomes if o.status == "failed"]
     for o in failed:
         print(f"render: {o.file} ({o.model}) failed: {o.error}", file=sys.stderr)
+    exported = []
+    if output is not None:
+        from swatchlab.sessions.export import export_renders
+
+        try:
+            exported = export_renders(workspace, session, outcomes, output)
+        except OSError as error:
+            print(f"render: cannot write the EXR files into {output} ({error.strerror or error}:"
+                  f" {error.filename or output}); the renders are catalogued", file=sys.stderr)  # fmt: skip
+            return EXIT_SOME_FAILED, None
     if not as_json:
         rows = [
-            [o.file, o.material, o.model, o.status, str(o.spp or ""), f"{o.seconds:.1f}" if o.seconds else "",
-             f"{o.noise:.3f}" if o.noise is not None else "", str(o.fibers_kept or ""), (o.render or "")[:12]]
+            [o.file, o.material, o.model, o.status, f"{o.width}x{o.height}" if o.width else "", str(o.spp or ""),
+             f"{o.seconds:.1f}" if o.seconds else "", f"{o.noise:.3f}" if o.noise is not None else "",
+             str(o.fibers_kept or ""), (o.render or "")[:12]]
             for o in outcomes
         ]  # fmt: skip
-        headers = ["file", "material", "model", "status", "spp", "seconds", "noise", "fibers", "render"]
+        headers = ["file", "material", "model", "status", "size", "spp", "seconds", "noise", "fibers", "render"]
         print(_table(rows, headers))
         print(f"{len(outcomes) - len(failed)} of {len(outcomes)} renders done on {executor.name}"
               f" ({executor.workers} worker{'s' if executor.workers != 1 else ''})")  # fmt: skip
+        if output is not None:
+            print(f"{len(exported)} EXR file(s) written to {output}")
     status = EXIT_SOME_FAILED if failed else EXIT_OK
-    return status, {**outcomes_to_dict(session, outcomes), "skipped": skipped, "executor": executor.name}
+    return status, {**outcomes_to_dict(session, outcomes), "skipped": skipped, "executor": executor.name,
+                    "exported": [str(path) for path in exported]}  # fmt: skip
 
 
 def _calibrate_stage(workspace: Workspace, session: str, settings: CalibrateSettings, as_json: bool):
     """(exit status, the JSON report or None); prints the report unless `as_json`. Nothing is stored on failure."""
+    _progress(f"calibrate {session}: finding the chart in {settings.shot or 'the first chart shot'}, rendering its"
+              f" reference at {settings.spp} spp, solving the {settings.objective} matrix")  # fmt: skip
     from calib import CalibrationError, ChartNotFound
     from render_backend.mitsuba_setup import RenderSetupError
     from swatchlab.sessions.calibration import CalibrateJobError, calibrate_session
@@ -233,7 +353,9 @@ def _print_calibration(report: dict) -> None:
         print("  " + "  ".join(f"{v: .5f}" for v in matrix_row))
     print(f"unconstrained ΔE00-optimal 3x3: mean {free['delta_e']['mean']:.2f}, {report['anchor_name']} ΔE00"
           f" {free['white_delta_e']:.2f}; the white constraint costs {cost:.2f} mean ΔE00")  # fmt: skip
-    for warning in (report["anchor_warning"], report["constraint_warning"]):
+    geometry = report.get("geometry") or {}
+    print(geometry_line(geometry))
+    for warning in (report["anchor_warning"], report["constraint_warning"], geometry.get("warning")):
         if warning:
             print(f"warning: {warning}", file=sys.stderr)
     if report.get("report_png"):
@@ -241,13 +363,19 @@ def _print_calibration(report: dict) -> None:
 
 
 def _fit_stage(workspace: Workspace, session: str, material: str, settings: FitSettings, uncalibrated: bool,
-               as_json: bool):  # fmt: skip
-    """(exit status, the JSON report or None); a progress bar with the loss, then the fit's table unless
-    `as_json`."""
+               as_json: bool, models: tuple[str, ...] = ("fiber",)):  # fmt: skip
+    """(exit status, the JSON report or None); a progress bar with the loss per model, then each model's fit
+    (`fit_report_lines`) unless `as_json`."""
+    _progress(f"fit {session} {material} ({', '.join(models)}): {settings.iterations} steps each at {settings.spp} spp"
+              f" on photographs at most {settings.max_width} px wide, then an evaluation render of each of its shots")  # fmt: skip
     from render_backend.mitsuba_setup import RenderSetupError
-    from swatchlab.sessions.fitting import FitJobError, fit_material
+    from swatchlab.sessions.fitting import FitJobError, fit_material, fit_report_lines
 
-    with tqdm(total=settings.iterations, unit="step", desc=f"fit {material}", file=sys.stderr, disable=None) as bar:
+    with tqdm(total=settings.iterations * len(models), unit="step", desc=f"fit {material}", file=sys.stderr,
+              disable=None) as bar:  # fmt: skip
+
+        def on_model(model):
+            bar.set_description(f"fit {material} {model}")
 
         def on_step(step):
             bar.set_postfix(loss=f"{step.loss:.4g}")
@@ -257,37 +385,24 @@ def _fit_stage(workspace: Workspace, session: str, material: str, settings: FitS
             bar.write(f"evaluated {shot['file']} ({shot['split']}): loss {shot['loss']:.4g}", file=sys.stderr)
 
         try:
-            report = fit_material(workspace, session, material, settings, uncalibrated=uncalibrated, on_step=on_step,
-                                  on_evaluation=on_evaluation)  # fmt: skip
+            report = fit_material(workspace, session, material, settings, models=models, uncalibrated=uncalibrated,
+                                  on_model=on_model, on_step=on_step, on_evaluation=on_evaluation)  # fmt: skip
         except (FitJobError, RenderSetupError, ValueError) as error:
             print(f"fit: {error}; nothing was stored", file=sys.stderr)
             return EXIT_SOME_FAILED, None
     if not as_json:
-        rows = []
-        for name, value in report["parameters"].items():
-            start = report["initial"][name]
-            show = (lambda v: ", ".join(f"{x:.4g}" for x in v)) if isinstance(value, list) else (lambda v: f"{v:.4g}")
-            rows.append([name, show(start), show(value)])
-        print(_table(rows, ["parameter", "initial", "fitted"]))
-        shots = [[s["file"], s["split"], f"{s['loss']:.4g}", f"{s['rmse']:.4g}", str(s["pixels"])]
-                 for s in report["shots"]]  # fmt: skip
-        print()
-        print(_table(shots, ["shot", "split", "loss", "rmse", "pixels"]))
-        means = report["mean_loss"]
-        shown = {k: "none" if v is None else f"{v:.4g}" for k, v in means.items()}
-        print(f"\nfit {report['fit_id']} of {material}: final loss {report['loss']:.4g} after "
-              f"{report['iterations']} steps ({report['seconds']:.1f} s); mean loss fit {shown['fit']}, "
-              f"held-out {shown['holdout']}")  # fmt: skip
-        print(f"plot: {report['plot']}")
+        print("\n".join(fit_report_lines(report)))
     return EXIT_OK, report
 
 
 def _compare_stage(workspace: Workspace, session: str, settings: CompareSettings, run_on: RunOn, as_json: bool):
-    """(exit status, the JSON report or None); prints per-shot and aggregate tables unless `as_json`."""
+    """(exit status, the JSON report or None); prints per-shot and aggregate tables, and what each metric
+    measures and which way is better, unless `as_json`."""
+    total = len(workspace.renders.of_session(session))
+    _progress(f"compare {session}: {total} render(s) against their calibrated photographs, {run_on.describe()}")
     from compare import MetricInputError
     from swatchlab.sessions.comparison import CompareJobError, compare_session
 
-    total = len(workspace.renders.of_session(session))
     executor = run_on.executor("compare")
     if executor is None:
         return EXIT_SOME_FAILED, None
@@ -319,12 +434,21 @@ def _compare_stage(workspace: Workspace, session: str, settings: CompareSettings
         print()
         rows = [[a["material"], a["model"], a["split"], str(a["shots"]), *metrics(a)] for a in report["aggregates"]]
         print(_table(rows, ["material", "model", "split", "shots", *labels]))
+        print()
+        print(_metric_legend(METRICS.values()))
     return (EXIT_SOME_FAILED if failed else EXIT_OK), {**report, "executor": executor.name}
 
 
+def _metric_legend(metrics) -> str:
+    """Under the compare tables: each metric's label, which way is better, and what it measures
+    (`configuration.vocabulary.METRICS`)."""
+    rows = [[m.label, "lower" if m.lower_is_better else "higher", m.meaning] for m in metrics]
+    return _table([["yarn px", "", "the yarn period in pixels, the texture metrics' scale"], *rows],
+                  ["column", "better", "what it measures"])  # fmt: skip
+
+
 def _ingest_settings(args) -> IngestSettings:
-    jobs = IngestSettings.jobs if args.jobs is None else args.jobs
-    return IngestSettings(demosaic=args.demosaic, compression=args.compression, jobs=jobs)
+    return IngestSettings(demosaic=args.demosaic, compression=args.compression, jobs=RunOn(jobs=args.jobs).workers)
 
 
 def _render_settings(args) -> RenderSettings:
@@ -351,42 +475,68 @@ def _run_on(args) -> RunOn:
     return RunOn(jobs=args.jobs, scheduler=args.scheduler, retries=args.retries)
 
 
-def _one_stage(args, command: str, settings_of: Callable, stage: Callable) -> int:
+def _one_stage(args, command: str, settings_of: Callable, stage: Callable, *, create: bool = False) -> int:
     """Build the stage's settings from the arguments (a bad value: a message and exit 1, nothing opened), run
-    `stage(workspace, settings)` on the workspace; with --json, print its report alone on stdout."""
+    `stage(workspace, settings)` on the workspace (made when missing only with `create`); with --json,
+    print its report alone on stdout."""
     try:
         settings = settings_of(args)
     except ValueError as error:
         print(f"{command}: {error}; nothing was done", file=sys.stderr)
         return EXIT_SOME_FAILED
-    with _open_workspace(args) as workspace:
+    with _open_workspace(args, create=create) as workspace:
         status, report = stage(workspace, settings)
     if args.json and report is not None:
         print(json.dumps(report, indent=2))
     return status
 
 
+def _solve_pose_stage(workspace: Workspace, session: str, settings: CalibrateSettings, as_json: bool):
+    """`calibrate --solve-pose`: (exit status, the pose report or None); prints the manifest lines unless `as_json`."""
+    from calib import ChartNotFound
+    from calib.geometry_check import PoseError
+    from swatchlab.sessions.calibration import CalibrateJobError, solve_session_pose
+
+    try:
+        report = solve_session_pose(workspace, session, settings)
+    except (CalibrateJobError, ChartNotFound, PoseError) as error:
+        print(f"calibrate --solve-pose: {error}", file=sys.stderr)
+        return EXIT_SOME_FAILED, None
+    if not as_json:
+        print(f"{report['shot']}: reprojection error {report['before']['rms_px']:.2f} px RMS (max"
+              f" {report['before']['max_px']:.2f}) with the manifest's camera, {report['after']['rms_px']:.2f} px"
+              f" (max {report['after']['max_px']:.2f}) with the pose the chart gives; put in session.toml:")  # fmt: skip
+        print("\n".join(report["manifest_lines"]))
+    return EXIT_OK, report
+
+
 def cmd_calibrate(args) -> int:
+    if args.solve_pose:
+        return _one_stage(args, "calibrate", _calibrate_settings,
+                          lambda workspace, settings: _solve_pose_stage(workspace, args.session, settings, args.json))
     return _one_stage(args, "calibrate", _calibrate_settings,
                       lambda workspace, settings: _calibrate_stage(workspace, args.session, settings, args.json))  # fmt: skip
 
 
 def cmd_ingest(args) -> int:
-    def stage(workspace, settings):
-        status, _, report = _ingest_stage(Path(args.session_dir), workspace, settings, args.json)
-        return status, report
-
-    return _one_stage(args, "ingest", _ingest_settings, stage)
+    session = _load_manifest(Path(args.session_dir))  # before the workspace: an invalid manifest makes nothing
+    if session is None:
+        return EXIT_INVALID
+    return _one_stage(args, "ingest", _ingest_settings,
+                      lambda workspace, settings: _ingest_stage(session, workspace, settings, args.json),
+                      create=True)  # fmt: skip
 
 
 def cmd_render(args) -> int:
     return _one_stage(args, "render", _render_settings, lambda workspace, settings: _render_stage(
-        workspace, args.session, args.model, settings, _run_on(args), args.json))  # fmt: skip
+        workspace, args.session, args.model, settings, _run_on(args), args.json, resolution=args.resolution,
+        max_width=args.max_width, output=args.output))  # fmt: skip
 
 
 def cmd_fit(args) -> int:
     return _one_stage(args, "fit", _fit_settings, lambda workspace, settings: _fit_stage(
-        workspace, args.session, args.material, settings, args.uncalibrated, args.json))  # fmt: skip
+        workspace, args.session, args.material, settings, args.uncalibrated, args.json,
+        MODEL_NAMES if args.model == "all" else (args.model,)))  # fmt: skip
 
 
 def cmd_compare(args) -> int:
@@ -395,24 +545,52 @@ def cmd_compare(args) -> int:
 
 
 def serve(workspace_root: Path, host: str, port: int) -> int:
-    """Serve the gallery of `workspace_root` until interrupted."""
+    """Serve the gallery of `workspace_root` until interrupted. The address is bound before the server starts
+    (and the socket handed to it), so an address in use is one line and `EXIT_ADDRESS_IN_USE`."""
     import uvicorn
 
     from web import create_app
 
     try:
-        app = create_app(workspace_root)
-    except (FileNotFoundError, RuntimeError) as error:
+        app = create_app(_existing_workspace(workspace_root))
+    except (FileNotFoundError, RuntimeError, WorkspaceError) as error:
         print(f"serve: {error}", file=sys.stderr)
         return EXIT_SOME_FAILED
+    try:
+        listening = _listening_socket(host, port)
+    except OSError as error:
+        why = "is in use; name another with --port" if error.errno == errno.EADDRINUSE else (
+            f"cannot be bound ({error.strerror or error})")  # fmt: skip
+        print(f"serve: address {host} port {port} {why}", file=sys.stderr)
+        return EXIT_ADDRESS_IN_USE
+    port = listening.getsockname()[1]
     shown = f"[{host}]" if ":" in host else host
     print(f"gallery: http://{shown}:{port}/  (Ctrl+C stops it)", flush=True)
-    uvicorn.run(app, host=host, port=port, log_level="warning")
+    server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning"))
+    with listening:
+        server.run(sockets=[listening])
     return EXIT_OK
 
 
+def _listening_socket(host: str, port: int):
+    """A TCP socket bound to (host, port) and listening, as uvicorn binds one (SO_REUSEADDR, so a port left in
+    TIME_WAIT by a server that just stopped is free); OSError when the address is taken or cannot be bound."""
+    import socket
+
+    family, kind, proto, _, address = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
+    listening = socket.socket(family, kind, proto)
+    try:
+        listening.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        listening.bind(address)
+        listening.listen(2048)
+    except OSError:
+        listening.close()
+        raise
+    return listening
+
+
 def cmd_serve(args) -> int:
-    return serve(args.workspace if args.workspace is not None else default_workspace_path(), args.host, args.port)
+    return serve(_workspace_root(args), args.host, args.port)
 
 
 @dataclass(frozen=True)
@@ -442,11 +620,11 @@ class DemoSettings:
 
 def cmd_demo(args) -> int:
     """The whole pipeline on the built-in session; each stage says how long it took."""
-    from swatchlab.demo.session import write_demo_session
+    from swatchlab.demo.session import SHIPPED_CAPTURES, TRUTH_SPP, write_demo_session
 
     stages: dict[str, dict | None] = {}
     where = sys.stderr if args.json else sys.stdout  # with --json, stdout carries the report alone
-    with _open_workspace(args) as workspace:
+    with _open_workspace(args, create=True) as workspace:
         try:
             demo = DemoSettings.from_args(args)
         except ValueError as error:
@@ -454,10 +632,20 @@ def cmd_demo(args) -> int:
             return EXIT_SOME_FAILED
         run_on = _run_on(args)
         started = time.perf_counter()
+        shipped = args.truth_spp is None and (SHIPPED_CAPTURES / "settings.json").is_file()
+        photographs = (f"the shipped sample photographs ({SHIPPED_CAPTURES})" if shipped else
+                       f"the truth model's sample photographs at {args.truth_spp or TRUTH_SPP} spp"
+                       " (about 2 min at 32 spp on 2 cores)")  # fmt: skip
+        print(f"[demo] writing the demo session into {workspace.root / 'demo'}: a chart, a dark frame and"
+              f" {photographs}", file=where, flush=True)  # fmt: skip
         session_dir = write_demo_session(workspace.root / "demo", truth_spp=args.truth_spp)
         print(f"[demo] session written to {session_dir} ({time.perf_counter() - started:.1f} s)", file=where)
         started = time.perf_counter()
-        status, session, stages["ingest"] = _ingest_stage(session_dir, workspace, demo.ingest, args.json)
+        loaded = _load_manifest(session_dir)
+        if loaded is None:
+            return EXIT_INVALID
+        session = loaded.name
+        status, stages["ingest"] = _ingest_stage(loaded, workspace, demo.ingest, args.json)
         print(f"[demo] ingest: {time.perf_counter() - started:.1f} s", file=where)
         if status == EXIT_OK:
             started = time.perf_counter()
@@ -494,6 +682,42 @@ _CHECK_LABELS = (("integrity", "integrity"), ("foreign_keys", "foreign key"), ("
                  ("in_flight", "in flight"))  # fmt: skip
 
 
+def cmd_intrinsics(args) -> int:
+    """`swatchlab intrinsics`: OpenCV's camera calibration of checkerboard shots (calib.intrinsics); prints the
+    per-shot and overall reprojection error and the [camera.intrinsics] lines. Needs no workspace."""
+    from calib.intrinsics import IntrinsicsError, calibrate_intrinsics_from_files, parse_pattern
+
+    try:
+        result = calibrate_intrinsics_from_files(args.shots, parse_pattern(args.pattern), args.square_mm / 1000.0)
+    except IntrinsicsError as error:
+        print(f"intrinsics: {error}", file=sys.stderr)
+        return EXIT_SOME_FAILED
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2))
+        return EXIT_OK
+    rows = [[name, f"{rms:.3f}"] for name, rms in result.per_shot_rms_px.items()]
+    rows += [[name, f"skipped: {why}"] for name, why in result.skipped.items()]
+    print(_table(rows, ["shot", "RMS px"]))
+    print(f"\nRMS reprojection error {result.rms_px:.3f} px over {len(result.per_shot_rms_px)} shots; put in"
+          " session.toml (instead of fov_deg):")  # fmt: skip
+    print("\n".join(result.manifest_lines()))
+    return EXIT_OK
+
+
+def _add_intrinsics(commands, common: list) -> None:
+    # Takes --workspace as every command does, and needs none.
+    intrinsics = commands.add_parser("intrinsics", parents=common,
+                                     help="calibrate a lens from checkerboard shots (OpenCV) and"
+                                     " print its [camera.intrinsics] lines")  # fmt: skip
+    intrinsics.add_argument("shots", nargs="+", type=Path, metavar="CHECKERBOARD_SHOT",
+                            help="checkerboard shots: PNG, TIFF, JPEG or raw files (DNG, CR2, NEF, ...)")
+    intrinsics.add_argument("--pattern", default="9x6", help="inner corners per row x per column (default 9x6)")
+    intrinsics.add_argument("--square-mm", type=_positive_float, default=20.0,
+                            help="the checkerboard's square size in millimetres (default 20)")
+    intrinsics.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    intrinsics.set_defaults(handler=cmd_intrinsics)
+
+
 def cmd_check(args) -> int:
     """The workspace's checks (`Workspace.verify`); it sweeps nothing: stale temp files are named, and the
     next command that writes sweeps them."""
@@ -511,14 +735,14 @@ def cmd_check(args) -> int:
 
 
 def _positive_int(text: str) -> int:
-    value = int(text)
+    value = _whole_number(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text}")
     return value
 
 
 def _nonnegative_int(text: str) -> int:
-    value = int(text)
+    value = _whole_number(text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text}")
     return value
@@ -534,22 +758,61 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _render_spp(text: str) -> int:
+    """A render's samples per pixel, refused at parse time by the rule `RenderSettings` holds (at least 2)."""
+    value = _whole_number(text)
+    try:
+        RenderSettings(spp=value)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return value
+
+
+def _whole_number(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+
+
+def _jobs(text: str) -> int | str:
+    """--jobs: a whole number >= 1, or auto (`RunOn.workers` makes it the usable cores)."""
+    return JOBS_AUTO if text == JOBS_AUTO else _positive_int(text)
+
+
+def _port(text: str) -> int:
+    value = _whole_number(text)
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number in [0, 65535] (0: any free one), got {text}")
+    return value
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    """WxH, e.g. 160x120."""
+    width, sep, height = text.lower().partition("x")
+    if not sep or not width.isdigit() or not height.isdigit() or int(width) < 1 or int(height) < 1:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, e.g. 160x120, got {text!r}")
+    return int(width), int(height)
+
+
 def _option_parser() -> argparse.ArgumentParser:
-    return argparse.ArgumentParser(add_help=False)
+    return _Parser(add_help=False)
 
 
 def _workspace_options() -> argparse.ArgumentParser:
     options = _option_parser()
-    options.add_argument("--workspace", type=Path, default=None,
-                         help="workspace folder (default: $SWATCHLAB_WORKSPACE, else ./swatchlab-workspace)")  # fmt: skip
+    options.add_argument("--workspace", type=Path, default=None, metavar="DIR",
+                         help="workspace folder, here or before the command (default: $SWATCHLAB_WORKSPACE, else"
+                         " ./swatchlab-workspace)")  # fmt: skip
     return options
 
 
 def _parallel_options() -> argparse.ArgumentParser:
     options = _option_parser()
-    options.add_argument("--jobs", type=_positive_int, default=RunOn.jobs, metavar="N",
+    options.add_argument("--jobs", type=_jobs, default=RunOn.jobs, metavar="N|auto",
                          help="work on N at once: ingest decodes N shots in N worker processes, render and compare "
-                         "run their jobs in N worker processes (default: one at a time, in this process)")  # fmt: skip
+                         "run their jobs in N worker processes; 1: one at a time, in this process (default auto: "
+                         f"the usable cores, {usable_cores()} here)")  # fmt: skip
     return options
 
 
@@ -588,15 +851,15 @@ def _render_options(model: str, quality: str) -> argparse.ArgumentParser:
                          help=f"the appearance model (default {model}): "
                          + "; ".join(m.description for m in MODELS.values()) + "; all: every one")  # fmt: skip
     options.add_argument("--quality", choices=tuple(QUALITIES), default=quality,
-                         help=f"spp, path depth, fiber density, voxel size (default {quality})")  # fmt: skip
-    options.add_argument("--spp", type=_positive_int, default=default.spp,
-                         help="samples per pixel (overrides --quality)")  # fmt: skip
+                         help=f"spp, path depth, voxel size, optical-depth cap (default {quality})")  # fmt: skip
+    options.add_argument("--spp", type=_render_spp, default=default.spp,
+                         help="samples per pixel, at least 2 (overrides --quality)")  # fmt: skip
     options.add_argument("--seed", type=int, default=default.seed,
                          help=f"Monte Carlo seed (renders are deterministic; default {default.seed})")  # fmt: skip
     options.add_argument("--target-noise", type=_positive_float, default=default.target_noise, metavar="NOISE",
                          help="render in rounds until the sample region's relative RMS noise is at most NOISE "
                          "(e.g. 0.02; --spp is then the first round's)")  # fmt: skip
-    options.add_argument("--max-spp", type=_positive_int, default=default.max_spp,
+    options.add_argument("--max-spp", type=_render_spp, default=default.max_spp,
                          help=f"with --target-noise: stop at this many spp (default {TARGET_NOISE_MAX_SPP})")  # fmt: skip
     options.add_argument("--max-seconds", type=_positive_float, default=default.max_seconds,
                          help="with --target-noise: stop a render after this long")  # fmt: skip
@@ -606,7 +869,8 @@ def _render_options(model: str, quality: str) -> argparse.ArgumentParser:
 def _add_ingest(commands, common: list) -> None:
     ingest = commands.add_parser("ingest", parents=[*common, _parallel_options(), _ingest_options()],
                                  help="decode a capture session's raw files into the workspace")  # fmt: skip
-    ingest.add_argument("session_dir", metavar="SESSION_DIR", help="folder with session.toml and the raw files")
+    ingest.add_argument("session_dir", metavar="SESSION_DIR",
+                        help="folder with session.toml and the raw files (or that session.toml)")  # fmt: skip
     ingest.set_defaults(handler=cmd_ingest)
 
 
@@ -618,14 +882,15 @@ def _add_demo(commands, common: list) -> None:
                                help="write the built-in demo session and run the pipeline on it")  # fmt: skip
     demo.set_defaults(handler=cmd_demo)
     demo.add_argument("--no-serve", action="store_true", help="stop after the pipeline instead of serving the gallery")
-    demo.add_argument("--truth-spp", type=_positive_int, default=TRUTH_SPP,
-                      help=f"samples per pixel of the truth model's sample photographs (default {TRUTH_SPP})")  # fmt: skip
+    demo.add_argument("--truth-spp", type=_positive_int, default=None,
+                      help="render the truth model's sample photographs at this many samples per pixel (default:"
+                           f" the shipped captures when swatchlab/demo/shipped holds them, else {TRUTH_SPP})")  # fmt: skip
     demo.add_argument("--fit-material", choices=("cotton", "silk", "none"), default="cotton",
                       help="the material the demo fits before rendering (default cotton; none: no fit)")  # fmt: skip
     demo.add_argument("--fit-iterations", type=_positive_int, default=20, help="the demo fit's steps (default 20)")
     demo.add_argument("--host", default="127.0.0.1",
                       help="the gallery's address (default 127.0.0.1: this machine only)")  # fmt: skip
-    demo.add_argument("--port", type=int, default=8000, help="the gallery's port (default 8000)")
+    demo.add_argument("--port", type=_port, default=8000, help="the gallery's port (default 8000)")
     demo.add_argument("--report", type=Path, default=None,
                       help="calibration report PNG (default: WORKSPACE/reports/calibration-demo-ID.png)")  # fmt: skip
 
@@ -649,6 +914,9 @@ def _add_calibrate(commands, common: list) -> None:
                         help="write no report PNG")  # fmt: skip
     calibrate.add_argument("--spp", dest="calibration_spp", type=_positive_int, default=default.spp,
                            help=f"samples per pixel of the rendered reference chart (default {default.spp})")  # fmt: skip
+    calibrate.add_argument("--solve-pose", action="store_true",
+                           help="only estimate the camera pose from the chart (OpenCV solvePnP) and print the"
+                                " [camera] lines that would fix the manifest; stores nothing")  # fmt: skip
     calibrate.add_argument("--json", action="store_true", help="print one JSON object instead of the report")
     calibrate.set_defaults(handler=cmd_calibrate)
 
@@ -658,6 +926,15 @@ def _add_render(commands, common: list) -> None:
                                                     _render_options("fiber", RenderSettings().quality_name)],
                                  help="render every sample shot's configuration")  # fmt: skip
     render.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
+    size = render.add_mutually_exclusive_group()
+    size.add_argument("--resolution", type=_resolution, default=None, metavar="WxH",
+                      help="a quick look at W x H pixels, the photograph's aspect ratio (default: the photograph's"
+                      " size); catalogued with its size, so it never passes for a full render")  # fmt: skip
+    size.add_argument("--max-width", type=_positive_int, default=None, metavar="N",
+                      help="a quick look at most N pixels wide, the photograph's aspect ratio kept")  # fmt: skip
+    render.add_argument("-o", "--output", type=Path, default=None, metavar="DIR",
+                        help="also write each render to DIR/SHOT_MODEL.exr (shot, model, quality, spp, seed and"
+                        " parameters in its header)")  # fmt: skip
     render.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     render.set_defaults(handler=cmd_render)
 
@@ -670,6 +947,8 @@ def _add_fit(commands, common: list) -> None:
                               help="fit a material's fiber parameters to its fit shots; evaluate on held-out shots")  # fmt: skip
     fit.add_argument("session", metavar="SESSION", help="the session's name (as ingested)")
     fit.add_argument("--material", required=True, help="the material to fit (a [materials.NAME] of the manifest)")
+    fit.add_argument("--model", choices=(*MODEL_NAMES, "all"), default="all",
+                     help="the appearance model to fit, or all three, each its own fit (default all)")  # fmt: skip
     fit.add_argument("--iterations", type=_positive_int, default=default.iterations,
                      help=f"optimisation steps (default {default.iterations})")  # fmt: skip
     fit.add_argument("--learning-rate", type=float, default=default.learning_rate,
@@ -678,7 +957,7 @@ def _add_fit(commands, common: list) -> None:
                      help="optimise r_p(value) (the rescaling of Khungurn et al. 2015, supplementary Section 3) or the raw values "
                      f"(default {default.parameterisation})")  # fmt: skip
     fit.add_argument("--quality", choices=tuple(QUALITIES), default=default.preset.name,
-                     help="path depth and fiber density of the fit's and the evaluation's renders "
+                     help="path depth and voxel size of the fit's and the evaluation's renders "
                      f"(default {default.preset.name})")  # fmt: skip
     fit.add_argument("--spp", type=_positive_int, default=default.spp,
                      help=f"samples per pixel of each fit step (default {default.spp})")  # fmt: skip
@@ -708,7 +987,8 @@ def _add_serve_and_check(commands, common: list) -> None:
     serve_command = commands.add_parser("serve", parents=common, help="serve the workspace's comparison gallery")
     serve_command.add_argument("--host", default="127.0.0.1",
                                help="address to bind (default 127.0.0.1: this machine only)")  # fmt: skip
-    serve_command.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    serve_command.add_argument("--port", type=_port, default=8000,
+                               help="port (default 8000; 0: any free one, printed); one in use: exit 3")  # fmt: skip
     serve_command.set_defaults(handler=cmd_serve)
     check = commands.add_parser("check", parents=common, help="verify the workspace's catalogue against its store")
     check.add_argument("--rehash", action="store_true", help="also re-hash every object (slow)")
@@ -718,16 +998,41 @@ def _add_serve_and_check(commands, common: list) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line: one sub-parser per command, each stage's defaults read from its settings object."""
-    parser = argparse.ArgumentParser(prog="swatchlab", description=__doc__.split("\n\n")[0])
-    commands = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="swatchlab", description=USER_HELP, epilog=USER_EPILOG,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    parser.add_argument("--version", action="version", version=f"swatchlab {_installed_version()}")
+    # Before the command as well as after it; its own dest, since a command's default (None) would
+    # overwrite a value given before the command (`main` joins the two).
+    parser.add_argument("--workspace", dest="workspace_before_command", type=Path, default=None, metavar="DIR",
+                        help="the workspace folder (also accepted after the command)")  # fmt: skip
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     common = [_workspace_options()]
-    for add in (_add_ingest, _add_demo, _add_calibrate, _add_render, _add_fit, _add_compare, _add_serve_and_check):
+    for add in (_add_ingest, _add_demo, _add_calibrate, _add_render, _add_fit, _add_compare, _add_serve_and_check,
+                _add_intrinsics):
         add(commands, common)
     return parser
 
 
+def _installed_version() -> str:
+    """This swatchlab's version, from the installed package's metadata (the source's when not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("swatchlab")
+    except PackageNotFoundError:
+        from swatchlab import __version__
+
+        return __version__
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    before = args.workspace_before_command
+    if before is not None:
+        if args.workspace is not None and args.workspace != before:
+            parser.error(f"--workspace given twice, as {before} and {args.workspace}: name one")
+        args.workspace = before
     try:
         return args.handler(args)
     except WorkspaceUnusable as error:
@@ -742,7 +1047,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_SOME_FAILED
     except KeyboardInterrupt:
         print("interrupted: what was catalogued is whole; run the command again to finish", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_SOME_FAILED

@@ -11,7 +11,8 @@ message without the class name.
 
 - `InProcess`: one after another here (the default; nothing to set up).
 - `LocalPool(n)`: n spawned worker processes (fork is unsafe with Dr.Jit's
-  threads), each with its own Dr.Jit thread pool of max(2, cores / n) threads.
+  threads), each with its own Dr.Jit thread pool of max(2, cores / n) threads,
+  each dying with this process however it dies (`catalog.worker_lifetime`).
   A worker that dies breaks Python's pool: the pool is rebuilt and every job
   that was in flight counts one attempt.
 - `DaskCluster(address)`: `distributed.Client(address)`. Jobs ask for one
@@ -93,11 +94,14 @@ class InProcess:
 _RESIDENT: Callable | None = None  # in a LocalPool worker process only: the job runner it serves (see above)
 
 
-def _pool_worker_setup(threads: int, runner: Callable) -> None:
-    """In each pool worker: its share of the cores for Dr.Jit (never below 2: fewer hang mi.render), and
-    its own copy of the job runner, kept for the worker's life."""
+def _pool_worker_setup(parent_pid: int, threads: int, runner: Callable) -> None:
+    """In each pool worker: death with the coordinator (`parent_pid`, however it dies: a worker left behind
+    would render on and hold the caller's stdout open), its share of the cores for Dr.Jit (never below 2:
+    fewer hang mi.render), and its own copy of the job runner, kept for the worker's life."""
+    from catalog.worker_lifetime import die_with_parent
     from render_backend.mitsuba_setup import load_mitsuba
 
+    die_with_parent(parent_pid)
     global _RESIDENT
     load_mitsuba()
     import drjit as dr
@@ -127,8 +131,10 @@ class LocalPool:
             self.close()
         if self._pool is None:
             threads = (os.cpu_count() or 2) // self.workers
+            # Workers start from the thread that submits (the caller's): the parent-death signal is tied to it.
             self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_pool_worker_setup, initargs=(threads, runner))  # fmt: skip
+                                             initializer=_pool_worker_setup,
+                                             initargs=(os.getpid(), threads, runner))  # fmt: skip
             self._runner = runner
         return self._pool
 

@@ -147,6 +147,21 @@ def run_cli(*args: str, env: dict | None = None, cwd: Path | None = None) -> sub
 DEMO_TRUTH_SPP = 8  # the suite's demo photographs: noisier than make demo's 32 spp, four times cheaper
 
 
+def ingested_cotton_session(parent: Path, lights: list) -> Path:
+    """Tiny cotton sample shots (48 x 32 after --demosaic half), one per light position, ingested into
+    `parent`/workspace (not rendered): the workspace."""
+    root = parent / "session"
+    root.mkdir()
+    folder = SessionFolder(root=root, manifest=base_manifest(materials={"cotton": {"preset": "cotton"}}))
+    for i, light in enumerate(lights):
+        folder.add_dng(f"s{i}.dng", shot=sample_shot(f"s{i}.dng", material="cotton", light={"position": light}))
+    folder.write()
+    workspace = parent / "workspace"
+    result = run_cli("ingest", str(root), "--demosaic", "half", "--workspace", str(workspace))
+    assert result.returncode == 0, result.stderr
+    return workspace
+
+
 @pytest.fixture(scope="session")
 def demo_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     """`swatchlab demo --json --no-serve` run once for the whole suite: (its workspace, the process)."""

@@ -339,7 +339,12 @@ def test_a_schema_6_catalogue_migrates_and_its_old_comparisons_lack_the_new_metr
             _, manifest_id = workspace.images.add_manifest("s", "/x", "text", "sha")
             shot_id = workspace.images.add_shot(manifest_id, 0, file="0.dng", role="sample", material="wool",
                                                 split="fit", configuration=_configuration(0).to_dict())  # fmt: skip
-            image_id = workspace.images.add(_record(shot_id, sha))
+            # An image row as schema 6 has it (this swatchlab's ImageRecord has columns added since: flat_image_id).
+            image = {k: v for k, v in vars(_record(shot_id, sha)).items() if k not in ("object_bytes", "mask_bytes",
+                                                                                        "flat_image_id")}  # fmt: skip
+            with workspace.database.transaction():
+                workspace.database.register_objects([(sha, 1)])
+                image_id = workspace.database.insert("images", {**image, "recipe": "{}", "created_at": "2024-01-01"})
             render_id = workspace.renders.add(_render_record(shot_id, image_id, "fiber", sha))
             row = {"render_id": render_id, "image_id": image_id, "shot_id": shot_id, "calibration_id": None,
                    "model": "fiber", "split": "fit", "aligned": 0, "shift_y": 0.0, "shift_x": 0.0,
@@ -350,7 +355,7 @@ def test_a_schema_6_catalogue_migrates_and_its_old_comparisons_lack_the_new_metr
                 workspace.database.insert("comparisons", row)
 
     with Workspace(root) as workspace:  # migrated forward on open
-        assert workspace.schema_version == SCHEMA_VERSION == 7
+        assert workspace.schema_version == SCHEMA_VERSION
         (stored,) = workspace.comparisons.of_session("s")
         assert stored.metrics == {**old, **dict.fromkeys(new)} and stored.yarn_scale_px is None
         (means,) = workspace.comparisons.means_of_session("s")
@@ -375,7 +380,7 @@ def test_a_schema_6_catalogue_migrates_and_its_old_comparisons_lack_the_new_metr
     page = client.get(f"/s/s/shot/{shot_id}")
     assert page.status_code == 200
     for name in new:
-        assert f">{gallery_data.METRIC_INFO[name]['label']}</th>" in page.text
+        assert f'data-metric="{name}"' in page.text and f">{gallery_data.METRIC_INFO[name]['label']}<" in page.text
     row = page.text.split('id="shot-metrics"')[1].split("<tbody>")[1].split("</tr>")[0]
     assert row.count("<td>–</td>") == len(new) + 2  # the new metrics, the fit, the yarn scale: missing
     assert client.get("/s/s/m/wool?sort=spectrum_distance").status_code == 200

@@ -1,9 +1,12 @@
 """`make demo`'s command: the built-in session is written deterministically, and the whole pipeline runs on
 it: ingest, calibrate, fit one material, render every model, compare, with photographs of a truth model that
-none of the models is."""
+none of the models is, on another fabric, framed so that the weave is resolved; and the generator of shipped
+captures (`swatchlab.demo.captures`), with the noise and weave-period measurements it records."""
 
 import hashlib
 import json
+import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,16 +14,156 @@ import pytest
 from conftest import DEMO_TRUTH_SPP, run_cli
 
 from catalog import Workspace
+from fit.settings import FitSettings
 from ingest import load_session
+from ingest.synthetic_capture import weave_scene
+from render_backend.geometry.fabric_presets import preset
+from render_backend.quality import quality_preset
+from render_backend.settings import RenderSettings
+from render_backend.visibility import sample_fibers
+from swatchlab.demo import session as demo_session
+from swatchlab.demo.captures import (
+    median_relative_noise,
+    relative_noise,
+    weave_period_px,
+    write_demo_captures,
+    yarn_period_px,
+)
 from swatchlab.demo.session import write_demo_session
-
-pytestmark = pytest.mark.slow  # builds a rendered workspace (minutes on 2 cores); `make test` runs it
+from swatchlab.demo.truth import TRUTH_GEOMETRY_SEED, TruthSettings, truth_fibers
 
 
 def _digest(folder) -> dict:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir()) if p.is_file()}
 
 
+@pytest.fixture(scope="module")
+def demo_shots(tmp_path_factory):
+    """The demo manifest's shots, by file."""
+    folder = tmp_path_factory.mktemp("manifest")
+    demo_session.write_manifest(folder)
+    return {shot.file: shot for shot in load_session(folder).shots}
+
+
+def test_the_truth_fabric_is_another_than_the_pipeline_renders(demo_shots):
+    """The pipeline renders geometry seed 0 (renders, fits); the truth another seed, shifted by a fraction of
+    a yarn: no fiber of the truth lies where a render's does."""
+    assert TRUTH_GEOMETRY_SEED not in (RenderSettings().geometry_seed, FitSettings().geometry_seed)
+    truth = TruthSettings()
+    assert all(0.1 <= u < 0.9 for u in truth.offset_fraction)
+    assert truth.offset_fraction == TruthSettings().offset_fraction  # drawn from the seed: recorded, repeatable
+    assert truth.to_dict("cotton")["offset_m"] == pytest.approx([u * 0.30e-3 for u in truth.offset_fraction])
+    shot = demo_shots["cotton_01.dng"].configuration
+    # An eighth of the shot's field (the test's fibers generate 10 times faster), the same fabric
+    configuration = replace(shot, camera=replace(shot.camera, fov_deg=shot.camera.fov_deg / 8))
+    resolution = (32, 24)
+    quality = quality_preset("final")
+    pipeline = sample_fibers(configuration, "cotton", resolution, quality, seed=0)
+    same_seed = sample_fibers(configuration, "cotton", resolution, quality, seed=TRUTH_GEOMETRY_SEED)
+    fibers = truth_fibers(configuration, "cotton", resolution, truth)
+    assert fibers.count == same_seed.count > 100
+    np.testing.assert_allclose(fibers.points[:, :2] - same_seed.points[:, :2],
+                               np.broadcast_to(truth.offset_m("cotton"), same_seed.points[:, :2].shape))  # fmt: skip
+    assert fibers.points.shape != pipeline.points.shape or np.abs(fibers.points - pipeline.points).max() > 1e-5
+    unshifted = truth_fibers(configuration, "cotton", resolution, TruthSettings(offset_yarns=(0.0, 0.0)))
+    np.testing.assert_array_equal(unshifted.points, same_seed.points)
+
+
+@pytest.mark.parametrize(("changes", "message"), [({"spp": 0}, "spp 0"), ({"sampler": "sobol"}, "sampler 'sobol'"),
+                                                  ({"max_depth": 1}, "max_depth 1"), ({"rr_depth": 0}, "rr_depth 0")])  # fmt: skip
+def test_truth_settings_refuse_what_mitsuba_would_not_render(changes, message):
+    with pytest.raises(ValueError, match=message):
+        TruthSettings(**changes)
+
+
+def test_the_framing_resolves_every_yarn(demo_shots):
+    """Every sample shot's yarn spans at least 2.5 output pixels (`--demosaic half`): cotton's 0.30 mm about 7,
+    silk's 0.12 mm about 3; the old 3 degree framing gave silk under one."""
+    width = demo_session.RAW_SIZE[1]
+    for file, material, *_ in demo_session.SAMPLE_SHOTS:
+        period = yarn_period_px(demo_shots[file].configuration, material, width)
+        assert period >= 2.5, (file, period)
+        footprint = preset(material).weave.yarn_spacing_m / period
+        assert footprint == pytest.approx(2 * math.hypot(0.25, 0.35) * demo_session.CAMERA.sensor.pixel_pitch_m
+                                          / demo_session.FOCAL_LENGTH_M, rel=1e-6)  # fmt: skip
+
+
+def test_weave_period_is_the_spectrum_peak_of_a_known_weave():
+    """`weave_scene` shades one yarn per 24 photosites: 12 output pixels, the spectrum's peak."""
+    period, prominence = weave_period_px(weave_scene(96, 192, (0.5, 0.4, 0.3), 30.0))
+    assert period == pytest.approx(12.0, rel=0.05) and prominence > 100
+    assert weave_period_px(np.full((96, 192, 3), 0.4))[1] == 0.0
+    noise = 0.4 + 0.05 * np.random.default_rng(5).standard_normal((96, 192, 1)) * np.ones(3)
+    assert weave_period_px(noise)[1] < 5  # white noise: no ring stands out
+
+
+def test_sensor_noise_is_the_closed_form_over_an_output_pixel():
+    """Mid-grey (0.25: a fifth of the full well) at the reference exposure and base ISO: 7 800 electrons,
+    shot noise 1/sqrt(7 800) per photosite, half that over the 4 of an output pixel, plus a little read noise."""
+    from ingest.dng_writer import DngExposure
+    from swatchlab.demo.captures import sensor_noise
+
+    image = np.full((8, 8, 3), 0.25)
+    electrons = 0.25 * 0.8 * 39000
+    assert sensor_noise(image, DngExposure(100, 1 / 60, 8.0)) == pytest.approx(0.5 / math.sqrt(electrons), rel=0.01)
+    # four times the ISO and a quarter of the light: twice the noise
+    assert sensor_noise(image, DngExposure(400, 1 / 60, 16.0)) == pytest.approx(1.0 / math.sqrt(electrons), rel=0.02)
+
+
+def test_relative_noise_is_the_noise_of_the_mean_per_output_pixel():
+    """Grey noise of sigma per photosite: an output pixel (2 x 2) has sigma / 2, the mean of two renders
+    sigma / (2 sqrt 2), and so does half their difference."""
+    rng = np.random.default_rng(4)
+    mean, sigma = 0.3, 0.06
+    a, b = (mean + sigma * rng.standard_normal((400, 400, 1)) * np.ones(3) for _ in range(2))
+    assert relative_noise(a, b) == pytest.approx(sigma / (2 * math.sqrt(2)) / mean, rel=0.02)
+    assert median_relative_noise(a, b) == pytest.approx(sigma / (2 * math.sqrt(2)) / mean, rel=0.03)
+    a[::40, ::40] = 100.0  # fireflies in 1 photosite in 1600: they carry the RMS, not the median
+    assert relative_noise(a, b) > 10 * median_relative_noise(a, b)
+    assert median_relative_noise(a, b) == pytest.approx(sigma / (2 * math.sqrt(2)) / (0.5 * (a + b).mean()), rel=0.05)
+    with pytest.raises(ValueError, match="black"):
+        relative_noise(np.zeros((4, 4, 3)), np.zeros((4, 4, 3)))
+
+
+@pytest.mark.slow  # renders the whole session twice at 1 spp (tens of seconds on 2 cores)
+def test_the_capture_generator_writes_the_session_its_settings_and_measurements(tmp_path):
+    import rawpy
+
+    truth = TruthSettings(spp=1, max_depth=4, sampler="ldsampler")
+    settings = write_demo_captures(tmp_path, truth, raw_size=(24, 32), progress=lambda _: None)
+    on_disk = json.loads((tmp_path / "settings.json").read_text())
+    assert on_disk == json.loads(json.dumps(settings))
+    assert {path.name for path in tmp_path.iterdir() if path.suffix == ".dng"} == {
+        "chart.dng",
+        "dark_100_60.dng",
+        *(file for file, *_ in demo_session.SAMPLE_SHOTS),
+    }
+    assert on_disk["truth"]["cotton"]["spp"] == 1 and on_disk["truth"]["silk"]["sampler"] == "ldsampler"
+    assert on_disk["truth"]["cotton"]["geometry_seed"] == TRUTH_GEOMETRY_SEED
+    assert on_disk["truth"]["cotton"]["offset_m"] != on_disk["truth"]["silk"]["offset_m"]  # per yarn spacing
+    assert on_disk["camera"]["sensor"]["bits"] == 14 and on_disk["camera"]["lens"]["olpf_split_px"] == 1.0
+    for file, photo in on_disk["photos"].items():
+        assert photo["render_noise"] > 0.05 and math.isfinite(photo["render_noise"])  # 1 spp: very noisy
+        assert photo["render_noise_through_optics"] < photo["render_noise"]
+        assert 0.001 < photo["sensor_noise"] < 0.1  # a real camera's: about 1 % at base ISO
+        assert photo["weave_period_px"] > 0 and photo["yarn_period_px"] > 0 and len(photo["render_seconds"]) == 2
+        with rawpy.imread(str(tmp_path / file)) as raw:
+            assert raw.raw_image.shape == (24, 32) and raw.white_level == 16383
+    assert not list(tmp_path.glob(".*tmp"))
+    load_session(tmp_path)  # a valid session
+    # The demo copies shipped captures byte for byte, and refuses ones made for another manifest.
+    copied = write_demo_session(tmp_path / "demo", truth_spp=None, shipped=tmp_path)
+    assert _digest(copied) == {name: digest for name, digest in _digest(tmp_path).items() if name != "demo"}
+    (tmp_path / "session.toml").write_text((tmp_path / "session.toml").read_text().replace("fov_deg", "fov_deg ", 1))
+    with pytest.raises(ValueError, match=r"not the manifest this swatchlab writes.*make_demo_captures"):
+        write_demo_session(tmp_path / "again", truth_spp=None, shipped=tmp_path)
+    (tmp_path / "silk_02.dng").unlink()
+    demo_session.write_manifest(tmp_path)
+    with pytest.raises(FileNotFoundError, match=r"silk_02\.dng missing"):
+        write_demo_session(tmp_path / "again", truth_spp=None, shipped=tmp_path)
+
+
+@pytest.mark.slow  # builds a rendered workspace (minutes on 2 cores); `make test` runs it
 def test_demo_session_is_valid_and_deterministic(demo_run, tmp_path):
     workspace, _ = demo_run
     first = write_demo_session(tmp_path / "a", truth_spp=DEMO_TRUTH_SPP)
@@ -33,6 +176,7 @@ def test_demo_session_is_valid_and_deterministic(demo_run, tmp_path):
     assert {shot.split for shot in session.shots if shot.role == "sample"} == {"fit", "holdout"}
 
 
+@pytest.mark.slow  # builds a rendered workspace (minutes on 2 cores); `make test` runs it
 def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     workspace, result = demo_run
     assert result.returncode == 0, result.stderr
@@ -47,17 +191,19 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     assert report_png.is_file() and report_png.parent == (workspace / "reports").absolute()
     assert calibration["objective"] == "ciede2000" and calibration["constraint_warning"] is None
     assert "[demo] calibrate:" in result.stderr
-    fitted = stages["fit"]
+    (fitted,) = stages["fit"]["fits"]  # the demo fits the fiber model (`_fit_stage`'s default models)
     assert "[demo] fit cotton (20 steps):" in result.stderr
-    assert fitted["material"] == "cotton" and fitted["iterations"] == 20 and fitted["parameters"] != fitted["initial"]
+    assert stages["fit"]["material"] == "cotton" and fitted["model"] == "fiber"
+    assert fitted["iterations"] == 20 and fitted["parameters"] != fitted["initial"]
     renders = stages["render"]["renders"]
     from render_backend.models.registry import MODELS
 
     assert len(renders) == 6 * len(MODELS) and {r["material"] for r in renders} == {"silk", "cotton"}
     assert {r["model"] for r in renders} == set(MODELS)
     assert all(r["spp"] == 16 and r["fibers_kept"] > 0 for r in renders)
-    # every model renders cotton with the fit's parameters, silk with its preset's
-    assert {r["fit_id"] for r in renders if r["material"] == "cotton"} == {fitted["fit_id"]}
+    # each model renders with its own latest fit: the fiber model cotton with the demo's, the others with the preset's
+    assert {r["fit_id"] for r in renders if r["material"] == "cotton" and r["model"] == "fiber"} == {fitted["fit_id"]}
+    assert {r["fit_id"] for r in renders if r["material"] == "cotton" and r["model"] != "fiber"} == {None}
     assert {r["fit_id"] for r in renders if r["material"] == "silk"} == {None}
     assert "[demo] compare:" in result.stderr
     comparisons = stages["compare"]["comparisons"]
@@ -87,3 +233,29 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     assert {shot["status"] for shot in json.loads(again.stdout)["shots"]} == {"unchanged"}
     missing = run_cli("render", "nope", "--workspace", str(workspace))
     assert missing.returncode == 1 and "no session 'nope'" in missing.stderr and "demo" in missing.stderr
+
+
+def _generator_script():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "make_demo_captures.py"
+    spec = importlib.util.spec_from_file_location("make_demo_captures", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize(("argv", "message"), [(["--spp-for", "wool=3"], "--spp-for 'wool=3'"),
+                                               (["--sampler", "ldsampler", "--depth", "1"], "max_depth 1")])  # fmt: skip
+def test_the_generator_script_refuses_bad_settings_before_rendering(tmp_path, capsys, argv, message):
+    assert _generator_script().main([str(tmp_path / "out"), *argv]) == 2
+    assert message in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("spp", [1, 255, 256, 257, 1000, 4600])
+def test_high_spp_truth_renders_go_in_passes_that_add_up(spp):
+    from swatchlab.demo.truth import MAX_SPP_PER_PASS, spp_passes
+
+    passes = spp_passes(spp)
+    assert sum(passes) == spp and max(passes) <= MAX_SPP_PER_PASS and max(passes) - min(passes) <= 1
+    assert len(passes) == math.ceil(spp / MAX_SPP_PER_PASS)

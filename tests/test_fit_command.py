@@ -11,7 +11,7 @@ from conftest import run_cli
 from rendered_session import add_known_calibration, write_rendered_session
 from test_fitting import START, TRUTH
 
-from fit.parameters import parameter_error
+from fit.parameters import SLOTS, parameter_error
 
 # (file, split, camera elevation, light azimuth, light elevation)
 SHOTS = (
@@ -40,30 +40,36 @@ def fitted_session(tmp_path_factory):
     uncalibrated = cli(workspace, "fit", "test-session", "--material", "wool", "--iterations", "2")
     unknown = cli(workspace, "fit", "test-session", "--material", "silk", "--iterations", "2")
     add_known_calibration(workspace)
-    fitted = cli(workspace, "fit", "test-session", "--material", "wool", "--iterations", "30", "--learning-rate",
-                 "0.1", "--spp", "8", "--max-width", "32", "--json")  # fmt: skip
-    return workspace, uncalibrated, unknown, fitted
+    fitted = cli(workspace, "fit", "test-session", "--material", "wool", "--model", "fiber", "--iterations", "30",
+                 "--learning-rate", "0.1", "--spp", "8", "--max-width", "32", "--json")  # fmt: skip
+    every = cli(workspace, "fit", "test-session", "--material", "wool", "--iterations", "2", "--spp", "4",
+                "--max-width", "16")  # fmt: skip
+    return workspace, uncalibrated, unknown, fitted, every
 
 
 def test_a_fit_needs_a_calibration_and_a_known_material(fitted_session):
-    _workspace, uncalibrated, unknown, _ = fitted_session
+    _workspace, uncalibrated, unknown, _, _ = fitted_session
     assert uncalibrated.returncode == 1
     assert "swatchlab calibrate test-session" in uncalibrated.stderr and "nothing was stored" in uncalibrated.stderr
     assert unknown.returncode == 1 and "no material 'silk'" in unknown.stderr and "wool" in unknown.stderr
 
 
 def test_the_fit_moves_toward_the_truth_and_is_catalogued_with_its_evaluation(fitted_session):
-    workspace, _, _, fitted = fitted_session
+    workspace, _, _, fitted, _ = fitted_session
     assert fitted.returncode == 0, fitted.stderr
-    report = json.loads(fitted.stdout)
+    (report,) = json.loads(fitted.stdout)["fits"]
+    assert report["model"] == "fiber" and report["loss_kind"] == "yarn-scale"
     before, after = parameter_error(START, TRUTH), parameter_error(report["parameters"], TRUTH)
     print("error before", np.round(before, 3), "\nerror after ", np.round(after, 3))
-    assert after.mean() < 0.5 * before.mean()
+    # beta_R aside: the yarn-scale objective averages away the fibers' highlights that show the R lobe's width
+    # (measured here: 0.495 -> 0.451 while the mean of the others went 0.161 -> 0.055; README "swatchlab fit").
+    others = np.array([k for k, (name, _) in enumerate(SLOTS) if name != "beta_r_deg"])
+    assert after[others].mean() < 0.5 * before[others].mean()
     assert report["calibration_id"] is not None
     db = sqlite3.connect(workspace / "catalog.sqlite")
     db.row_factory = sqlite3.Row
-    (fit,) = db.execute("SELECT * FROM fits").fetchall()
-    assert fit["material"] == "wool" and fit["iterations"] == 30
+    fit = db.execute("SELECT * FROM fits WHERE id = ?", (report["fit_id"],)).fetchone()
+    assert fit["material"] == "wool" and fit["iterations"] == 30 and fit["model"] == "fiber"
     assert json.loads(fit["parameters"]) == report["parameters"]
     history = json.loads(fit["history"])
     assert len(history["losses"]) == 30 and len(history["trajectory"]) == 30
@@ -78,15 +84,39 @@ def test_the_fit_moves_toward_the_truth_and_is_catalogued_with_its_evaluation(fi
     assert png == report["plot"] and Path(png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_later_renders_use_the_latest_fit(fitted_session):
-    workspace, _, _, fitted = fitted_session
-    fit_id = json.loads(fitted.stdout)["fit_id"]
+def test_every_model_is_fitted_and_printed_with_its_own_record(fitted_session):
+    workspace, _, _, _, every = fitted_session
+    assert every.returncode == 0, every.stderr
+    print(every.stdout)
+    for model in ("fiber", "volume-bcsdf", "microflake"):
+        assert f"{model}: fitted" in every.stdout
+    assert "sggx_sigma" in every.stdout and "albedo" in every.stdout
+    assert "optimiser's final loss" in every.stdout and "held-out" in every.stdout
+    assert "a held-out loss well above the fit shots'" in every.stdout
+    db = sqlite3.connect(workspace / "catalog.sqlite")
+    rows = db.execute("SELECT model, parameters, history FROM fits ORDER BY id DESC LIMIT 3").fetchall()
+    assert sorted(r[0] for r in rows) == ["fiber", "microflake", "volume-bcsdf"]
+    for model, parameters, history in rows:
+        history = json.loads(history)
+        assert "at_bound" in history and "weak" in history and len(history["losses"]) == 2
+        assert ("sggx_sigma" in json.loads(parameters)) == (model == "microflake")
+
+
+def test_later_renders_use_each_models_latest_fit(fitted_session):
+    workspace, *_ = fitted_session
+    db = sqlite3.connect(workspace / "catalog.sqlite")
+    newest = dict(db.execute("SELECT model, MAX(id) FROM fits GROUP BY model").fetchall())
     result = cli(workspace, "render", "test-session", "--quality", "preview", "--spp", "4", "--json")
     assert result.returncode == 0, result.stderr
-    assert {r["fit_id"] for r in json.loads(result.stdout)["renders"]} == {fit_id}
+    assert {r["fit_id"] for r in json.loads(result.stdout)["renders"]} == {newest["fiber"]}
+    fit_id = newest["fiber"]
     db = sqlite3.connect(workspace / "catalog.sqlite")
     fitted_parameters = db.execute("SELECT parameters FROM fits WHERE id = ?", (fit_id,)).fetchone()[0]
     rows = db.execute("SELECT parameters FROM renders WHERE fit_id = ? AND id NOT IN"
                       " (SELECT render_id FROM fit_evaluations)", (fit_id,)).fetchall()  # fmt: skip
     assert len(rows) == len(SHOTS) and all(json.loads(r[0]) == json.loads(fitted_parameters) for r in rows)
     assert cli(workspace, "check").returncode == 0
+    micro = cli(workspace, "render", "test-session", "--model", "microflake", "--quality", "preview", "--spp", "4",
+                "--json")  # fmt: skip
+    assert micro.returncode == 0, micro.stderr
+    assert {r["fit_id"] for r in json.loads(micro.stdout)["renders"]} == {newest["microflake"]}

@@ -12,13 +12,14 @@ import time
 from pathlib import Path
 
 import pytest
+from gallery_workspace import SESSION, gallery_workspace  # noqa: F401  (a fixture)
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 OUTPUT = Path(os.environ.get("SWATCHLAB_TEST_OUTPUT", Path(__file__).parent.parent / "test-output")) / "browser"
 
 
-@pytest.fixture(scope="module")
-def gallery(demo_workspace):
+def serve(workspace):
+    """`swatchlab serve`'s app for `workspace` on a free local port, in a thread: yields its URL."""
     import uvicorn
 
     from web import create_app
@@ -27,7 +28,7 @@ def gallery(demo_workspace):
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     server = uvicorn.Server(
-        uvicorn.Config(create_app(demo_workspace), host="127.0.0.1", port=port, log_level="warning")
+        uvicorn.Config(create_app(workspace), host="127.0.0.1", port=port, log_level="warning")
     )
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
@@ -38,6 +39,16 @@ def gallery(demo_workspace):
     yield f"http://127.0.0.1:{port}"
     server.should_exit = True
     thread.join(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def gallery(demo_workspace):
+    yield from serve(demo_workspace)
+
+
+@pytest.fixture(scope="module")
+def small_gallery(gallery_workspace):  # noqa: F811
+    yield from serve(gallery_workspace)
 
 
 @pytest.fixture(scope="module")
@@ -202,4 +213,144 @@ def test_the_calibration_page_shows_the_matrix_worst_patches_quads_and_cost(gall
     report = page.request.get(gallery + page.get_attribute("#report-link", "href"))
     assert report.status == 200 and report.headers["content-type"] == "image/png" and report.body()[:4] == b"\x89PNG"
     assert not errors and not failed, (errors, failed)
+    page.close()
+
+
+# -- at a laptop's window (1280 x 720), on the small gallery workspace (tests/gallery_workspace.py) ------------------
+
+WINDOW = {"width": 1280, "height": 720}
+
+
+def _in_window(box) -> bool:
+    return box is not None and box["x"] >= 0 and box["y"] >= 0 and box["x"] + box["width"] <= WINDOW["width"] \
+        and box["y"] + box["height"] <= WINDOW["height"]  # fmt: skip
+
+
+def _open_viewer(browser, url):
+    page = browser.new_page(viewport=WINDOW)
+    errors = []
+    page.on("pageerror", lambda error: errors.append(str(error)))
+    page.goto(url)
+    page.wait_for_selector('#viewer[data-ready="1"]', timeout=30000)
+    return page, errors
+
+
+def _first_shot(small_gallery, browser, material="cotton") -> str:
+    page = browser.new_page(viewport=WINDOW)
+    page.goto(f"{small_gallery}/s/{SESSION}/m/{material}")
+    href = page.get_attribute("#configurations .card", "href")
+    page.close()
+    return small_gallery + href
+
+
+@pytest.mark.slow  # Chromium
+def test_the_readout_and_the_legend_stay_in_the_window_while_hovering_the_large_view(small_gallery, browser):
+    """At 1280 x 720, unscrolled: the pointer anywhere over the large view, the readout beside it gives every
+    pane's linear RGB there; with a difference on, its legend is in the window too."""
+    from render_backend.models.registry import MODELS
+
+    page, errors = _open_viewer(browser, _first_shot(small_gallery, browser))
+    box = page.locator("#large").bounding_box()
+    assert _in_window(box), box
+    for fx, fy in ((0.5, 0.5), (0.1, 0.9), (0.9, 0.1), (0.95, 0.95)):
+        page.mouse.move(box["x"] + fx * box["width"], box["y"] + fy * box["height"])
+        text = page.inner_text("#readout")
+        assert text.startswith("pixel ("), text
+        assert "1 photograph" in text and all(f"{i + 2} {name}" in text for i, name in enumerate(MODELS)), text
+        assert _in_window(page.locator("#readout").bounding_box()), page.locator("#readout").bounding_box()
+    assert page.locator("#legend").is_hidden()
+    page.select_option("#diff", "flip")
+    assert page.locator("#legend").is_visible() and _in_window(page.locator("#legend").bounding_box())
+    assert _in_window(page.locator("#configuration").bounding_box())
+    OUTPUT.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(OUTPUT / "8-viewer-1280x720.png"))
+    assert not errors, errors
+    page.close()
+
+
+LEGEND_JS = """() => {
+  const bar = document.querySelector('#legend-bar');
+  const data = bar.getContext('2d').getImageData(0, 7, bar.width, 1).data;
+  const colours = [];
+  for (let x = 0; x < bar.width; x++) colours.push([data[4 * x], data[4 * x + 1], data[4 * x + 2]]);
+  return colours;
+}"""
+
+
+@pytest.mark.slow  # Chromium
+def test_each_legend_is_the_scale_the_large_view_paints_with(small_gallery, browser):
+    """Display-referred error images: every colour the large view shows on the sample lies on the legend's bar,
+    and the bar is the server's colour scale with its ends labelled. The relative error, drawn through the
+    exposure: a grey ramp whose white end's label halves at one stop brighter."""
+    import json
+
+    from configuration.vocabulary import ERROR_IMAGE_SCALES
+    from web.images import legend_colours
+
+    page, errors = _open_viewer(browser, _first_shot(small_gallery, browser))
+    page.keyboard.press("2")  # the fiber render's pane, whose error images the large view then shows
+    for name in ("false_colour", "flip"):
+        page.select_option("#diff", name)
+        bar = page.evaluate(LEGEND_JS)
+        served = legend_colours(name)
+        assert [bar[0], bar[-1]] == [served[0], served[-1]] and bar[128] == served[128]
+        shown = [pixel for pixel in page.evaluate(PIXELS_JS, ["#large", grid(720, 540, 24)]) if any(pixel)]
+        assert len(shown) > 100
+        far = [p for p in shown if min(sum((a - b) ** 2 for a, b in zip(p, c, strict=True)) for c in bar) > 3 * 2**2]
+        assert not far, (name, far[:5])
+        scale = ERROR_IMAGE_SCALES[name]
+        assert page.inner_text("#legend-title").startswith(f"{scale.label}: {scale.quantity}")
+        assert scale.low_means in page.inner_text("#legend-means")
+    ticks = [page.inner_text(f"#legend-{end}") for end in ("low", "mid", "high")]
+    assert ticks == ["0.0", "0.50", "≥ 1.0"], ticks  # FLIP: 0 to 1
+    page.select_option("#diff", "false_colour")
+    assert [page.inner_text(f"#legend-{end}") for end in ("low", "high")] == ["≤ -50%", "≥ +50%"]
+    page.select_option("#diff", "relative")
+    bar = page.evaluate(LEGEND_JS)
+    assert bar[0] == [0, 0, 0] and bar[-1] == [255, 255, 255] and all(len(set(c)) == 1 for c in bar)
+    before = float(page.get_attribute("#legend", "data-high"))
+    assert before == pytest.approx(2 ** -float(page.get_attribute("#viewer", "data-ev")))
+    page.keyboard.press("e")
+    page.keyboard.press("e")
+    assert float(page.get_attribute("#legend", "data-high")) == pytest.approx(before / 2)
+    assert json.loads(page.get_attribute("#viewer", "data-legends"))["relative"]["linear"] is True
+    assert not errors, errors
+    page.close()
+
+
+MEAN_JS = """([width, height]) => {
+  const canvas = document.querySelector('#large');
+  const scale = Math.min(canvas.width / width, canvas.height / height);
+  const w = Math.round(width * scale), h = Math.round(height * scale);
+  const x0 = Math.round((canvas.width - w) / 2), y0 = Math.round((canvas.height - h) / 2);
+  const data = canvas.getContext('2d').getImageData(x0 + 1, y0 + 1, w - 2, h - 2).data;
+  const linear = (v) => { v /= 255; return v <= 0.04045 ? v / 12.92 : Math.pow((v + 0.055) / 1.055, 2.4); };
+  const sum = [0, 0, 0];
+  for (let q = 0; q < data.length; q += 4) for (let c = 0; c < 3; c++) sum[c] += linear(data[q + c]);
+  return sum.map((s) => s / (data.length / 4));
+}"""
+
+
+@pytest.mark.slow  # Chromium
+def test_a_thumbnail_looks_like_the_viewers_photograph(small_gallery, browser):
+    """The grid's thumbnail and the viewer's photograph at the exposure it opens at: the same mean colour in
+    linear light, channel by channel, within 2%."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    page = browser.new_page(viewport=WINDOW)
+    page.goto(f"{small_gallery}/s/{SESSION}/m/silk")
+    card = page.locator("#configurations .card").first
+    thumbnail = page.request.get(small_gallery + card.locator("img").get_attribute("src"))
+    encoded = np.asarray(Image.open(io.BytesIO(thumbnail.body())).convert("RGB"), dtype=np.float64).reshape(-1, 3) / 255
+    decoded = np.where(encoded <= 0.04045, encoded / 12.92, ((encoded + 0.055) / 1.055) ** 2.4)
+    thumb_mean = decoded.mean(axis=0).tolist()
+    card.click()
+    page.wait_for_selector('#viewer[data-ready="1"]', timeout=30000)
+    width, height = int(page.get_attribute("#viewer", "data-width")), int(page.get_attribute("#viewer", "data-height"))
+    viewer_mean = page.evaluate(MEAN_JS, [width, height])
+    print(f"thumbnail mean {thumb_mean}, viewer mean {viewer_mean}")
+    assert thumb_mean == pytest.approx(viewer_mean, rel=0.02)
     page.close()

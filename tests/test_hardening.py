@@ -179,9 +179,9 @@ def test_a_shot_linked_outside_the_session_folder_is_refused(tmp_path, workspace
     manifest = base_manifest()
     manifest["shots"] = [sample_shot("inside.dng"), sample_shot("outside.dng")]
     problems = _manifest_problems(root, manifest)
-    assert "shots[1].file" in problems and "shots[0]" not in problems
+    assert "shot 2 (outside.dng).file" in problems and "shot 1 " not in problems
     result = run_cli("ingest", str(root), "--workspace", str(workspace_dir))
-    assert result.returncode == 2 and "shots[1].file" in result.stderr
+    assert result.returncode == 2 and "shot 2 (outside.dng).file" in result.stderr
 
 
 def test_paths_inside_the_session_folder_still_parse(tmp_path):
@@ -329,13 +329,13 @@ def test_check_reports_foreign_keys_that_point_nowhere(ingested):
 
 def _hold_lock(path: Path) -> subprocess.Popen:
     holder = subprocess.Popen([sys.executable, "-c", "import fcntl, os, sys, time; fd = os.open(sys.argv[1], os.O_RDONLY);"
-                               " fcntl.flock(fd, fcntl.LOCK_EX); print('locked', flush=True); time.sleep(60)", str(path)],
+                               " fcntl.flock(fd, fcntl.LOCK_EX); print('locked', flush=True); time.sleep(600)", str(path)],
                               stdout=subprocess.PIPE, text=True)  # fmt: skip
     assert holder.stdout.readline().strip() == "locked"
     return holder
 
 
-def test_check_names_stale_temporaries_and_every_writing_command_sweeps_them(ingested):
+def test_check_names_stale_temporaries_and_every_writing_command_sweeps_them(ingested, session_folder):
     tmp_dir = ingested / "objects" / "tmp"
     alive = tmp_dir / "1-alive.exr"
     alive.write_bytes(b"in flight")
@@ -347,7 +347,8 @@ def test_check_names_stale_temporaries_and_every_writing_command_sweeps_them(ing
             checked = run_cli("check", "--workspace", str(ingested))
             assert checked.returncode == 1 and f"stale temporary: {stale}" in checked.stdout
             assert f"in flight: {alive}" in checked.stdout and stale.exists()  # check only reads
-            target = str(ingested) if command == "ingest" else "no-such-session"
+            # ingest reads its manifest before it opens the workspace: it sweeps when given a valid session
+            target = str(session_folder.root) if command == "ingest" else "no-such-session"
             extra = ("--material", "m") if command == "fit" else ()
             run_cli(command, target, *extra, "--workspace", str(ingested))
             assert not stale.exists(), command
@@ -402,7 +403,8 @@ def _read_only_copy(ingested: Path, tmp_path: Path) -> tuple[Path, str]:
     copy = tmp_path / "read-only"
     shutil.copytree(ingested, copy, ignore=shutil.ignore_patterns("*-wal", "*-shm"))  # no writer: all in the file
     db = sqlite3.connect(f"{(copy / 'catalog.sqlite').as_uri()}?immutable=1", uri=True)
-    image = db.execute("SELECT object_sha256 FROM images ORDER BY id LIMIT 1").fetchone()[0]
+    image = db.execute("SELECT images.object_sha256 FROM images JOIN shots ON shots.id = images.shot_id"
+                       " ORDER BY shots.shot_index, images.id DESC LIMIT 1").fetchone()[0]  # the first shot's
     db.close()
     for folder, _dirs, files in os.walk(copy):
         for name in files:

@@ -149,10 +149,9 @@ def test_invalid_manifest_exits_2_and_writes_nothing(session_folder, workspace_d
     session_folder.manifest["shots"][0]["split"] = "training"
     result = run_cli("ingest", str(session_folder.write()), "--workspace", str(workspace_dir))
     assert result.returncode == 2
-    assert "shots[0].split: expected one of fit, holdout" in result.stderr
+    assert "shot 1 (a.dng).split: expected one of fit, holdout" in result.stderr
     assert "session.toml" in result.stderr
-    db = sqlite3.connect(workspace_dir / "catalog.sqlite")
-    assert db.execute("SELECT COUNT(*) FROM sessions").fetchone()[0] == 0
+    assert not workspace_dir.exists()  # the manifest is checked before the workspace is made
 
 
 def test_missing_exposure_metadata_names_the_file_and_the_manifest_fills_it(session_folder, workspace_dir):

@@ -70,29 +70,29 @@ def test_complete_manifest_resolves_configurations(tmp_path):
 @pytest.mark.parametrize(
     ("change", "expected"),
     [
-        (lambda m: m["shots"][0].update(fov=3), "shots[0].fov: unknown key"),
+        (lambda m: m["shots"][0].update(fov=3), "shot 1 (a.dng).fov: unknown key"),
         (lambda m: m["camera"].update(fov_deg="wide"), "camera.fov_deg: expected a number"),
         (lambda m: m["camera"].update(fov_deg=0), "camera.fov_deg: expected a number in (0.0, 179.0]"),
-        (lambda m: m["shots"][0].update(role="photo"), "shots[0].role: expected one of chart, sample, dark"),
-        (lambda m: m["shots"][0].update(material="wool"), "shots[0].material: 'wool' is not in [materials]"),
-        (lambda m: m["shots"][0].pop("split"), "shots[0].split: missing (required for a sample shot"),
-        (lambda m: m["shots"][0].update(split="train"), "shots[0].split: expected one of fit, holdout"),
-        (lambda m: m["shots"][0].update(camera={"position": [0, 0]}), "shots[0].camera.position: expected a list of 3"),
+        (lambda m: m["shots"][0].update(role="photo"), "shot 1 (a.dng).role: expected one of chart, sample, dark"),
+        (lambda m: m["shots"][0].update(material="wool"), "shot 1 (a.dng).material: 'wool' is not in [materials]"),
+        (lambda m: m["shots"][0].pop("split"), "shot 1 (a.dng).split: missing (required for a sample shot"),
+        (lambda m: m["shots"][0].update(split="train"), "shot 1 (a.dng).split: expected one of fit, holdout"),
+        (lambda m: m["shots"][0].update(camera={"position": [0, 0]}), "shot 1 (a.dng).camera.position: expected a list of 3"),
         (lambda m: m["shots"][0].update(camera={"position": [0.0, 0.0, 0.0]}), "position and target are the same"),
-        (lambda m: m["shots"][0].update(camera={"up": [0.0, 1.0, -1.0]}), "shots[0].camera.up: must not be parallel"),
+        (lambda m: m["shots"][0].update(camera={"up": [0.0, 1.0, -1.0]}), "shot 1 (a.dng).camera.up: must not be parallel"),
         (
             lambda m: m["shots"][0].update(light={"spectrum": "blackbody:hot"}),
-            "shots[0].light.spectrum: expected blackbody",
+            "shot 1 (a.dng).light.spectrum: expected blackbody",
         ),
         (lambda m: m["shots"][0].update(light={"spectrum": "missing.csv"}), "spectrum file 'missing.csv' not found"),
         (
             lambda m: m["shots"][0].update(light={"intensity_w_sr": -1}),
-            "shots[0].light.intensity_w_sr: expected a number",
+            "shot 1 (a.dng).light.intensity_w_sr: expected a number",
         ),
-        (lambda m: m["shots"][0].update(exposure={"iso": 0}), "shots[0].exposure.iso: expected a number"),
-        (lambda m: m["shots"][0].update(chart={"rotation_deg": 1}), "shots[0].chart: only chart shots"),
-        (lambda m: m["shots"].append(dict(m["shots"][0])), "shots[1].file: 'a.dng' is already shots[0]"),
-        (lambda m: m["shots"][0].update(file="../escape.dng"), "shots[0].file: expected a path inside"),
+        (lambda m: m["shots"][0].update(exposure={"iso": 0}), "shot 1 (a.dng).exposure.iso: expected a number"),
+        (lambda m: m["shots"][0].update(chart={"rotation_deg": 1}), "shot 1 (a.dng).chart: only chart shots"),
+        (lambda m: m["shots"].append(dict(m["shots"][0])), "shot 2 (a.dng).file: 'a.dng' is already shot 1"),
+        (lambda m: m["shots"][0].update(file="../escape.dng"), "shot 1 (../escape.dng).file: expected a path inside"),
         (lambda m: m.pop("reference_exposure"), "reference_exposure.iso: missing (required)"),
         (
             lambda m: m["apparatus"].update(sample_size_m=[0.05, -1]),
@@ -129,7 +129,7 @@ def test_all_problems_are_reported_at_once_with_the_manifest_path(tmp_path):
         load_session(write(tmp_path, manifest))
     text = str(caught.value)
     assert str(tmp_path / "session.toml") in text
-    assert "shots[0].split" in text and "shots[1].role" in text and "camera.fov_deg" in text
+    assert "shot 1 (a.dng).split" in text and "shot 2 (b.dng).role" in text and "camera.fov_deg" in text
     # A fault in the session-wide [camera] is reported once, not once per shot.
     assert sum("camera.fov_deg" in p for p in caught.value.problems) == 1
 

@@ -21,14 +21,19 @@ MU_DEG = (-90.0, -89.9, -67.5, -45.0, -10.0, 0.0, 30.0, 89.0, 90.0)
 SIGMA_DEG = (0.5, 1.0, 3.0, 10.0, 25.0, 45.0, 60.0)
 # Inputs exactly representable in float32, so the float64 and float32 versions meet one reference.
 GRID = [(float(np.float32(math.radians(m))), float(np.float32(math.radians(s)))) for m in MU_DEG for s in SIGMA_DEG]
+# Q's coefficients p_0 .. p_8 as the seed writes them (supplementary Section 2), exact decimals: the reference
+# is the paper's Q, not the float64-rounded Q_COEFFICIENTS the code evaluates (near mu = +-90 deg, where Q is
+# small, that rounding alone is 8.7e-14 of G).
+SEED_Q_DECIMALS = ("1.0001", "0", "-0.999745", "0", "0.3322", "0", "-0.04301", "0", "0.002439")
 
 
 def quadrature_g_q(mu: float, sigma: float) -> float:
-    """The integral of g * Q over [-pi/2, pi/2] by mpmath at 50 digits, split where g bends."""
+    """The integral of g * Q over [-pi/2, pi/2] by mpmath at 50 digits (Q from the seed's exact decimals), split
+    where g bends."""
     with mpmath.workdps(50):
         mu_, sigma_ = mpmath.mpf(mu), mpmath.mpf(sigma)
         low, high = -mpmath.pi / 2, mpmath.pi / 2
-        coefficients = [mpmath.mpf(c) for c in Q_COEFFICIENTS]
+        coefficients = [mpmath.mpf(c) for c in SEED_Q_DECIMALS]
 
         def integrand(t):
             q = mpmath.fsum(c * t**i for i, c in enumerate(coefficients))
@@ -47,7 +52,7 @@ def reference() -> np.ndarray:
 def test_float64_matches_50_digit_quadrature(reference):
     mu, sigma = np.array(GRID).T
     relative = np.abs(gaussian_normalization(mu, sigma) / reference - 1)
-    assert relative.max() <= 1e-12, GRID[int(relative.argmax())]
+    assert relative.max() <= 1.5e-13, GRID[int(relative.argmax())]  # measured 8.7e-14, at mu -90 deg, sigma 0.5 deg
 
 
 def test_drjit_float32_matches_50_digit_quadrature(reference):
@@ -67,6 +72,10 @@ def test_drjit_float32_matches_50_digit_quadrature(reference):
         rtol=2e-5,
         atol=1e-30,  # far tails underflow in float32
     )
+
+
+def test_q_coefficients_are_the_seeds_decimals_rounded_once():
+    assert tuple(float(c) for c in SEED_Q_DECIMALS) == Q_COEFFICIENTS
 
 
 def test_q_bounds_cos_squared_from_above():

@@ -42,8 +42,9 @@ def fresh_copy(ingested: Path, tmp_path: Path, name: str) -> Path:
 
 
 def cli_render(workspace: Path, *extra: str) -> dict:
+    # In process (--jobs defaults to the usable cores) unless `extra` says otherwise.
     result = run_cli("render", "test-session", "--quality", "preview", "--spp", "8", "--json", "--workspace",
-                     str(workspace), *extra)  # fmt: skip
+                     str(workspace), "--jobs", "1", *extra)  # fmt: skip
     assert result.returncode == 0, result.stderr
     return json.loads(result.stdout)
 
@@ -222,7 +223,9 @@ def test_target_noise_from_the_command_line_is_reached_and_recorded(ingested, tm
 
 
 def cli_compare(workspace: Path, *extra: str) -> dict:
-    result = run_cli("compare", "test-session", "--uncalibrated", "--json", "--workspace", str(workspace), *extra)
+    # In process (--jobs defaults to the usable cores) unless `extra` says otherwise.
+    result = run_cli("compare", "test-session", "--uncalibrated", "--json", "--workspace", str(workspace), "--jobs", "1",
+                     *extra)  # fmt: skip
     assert result.returncode == 0, result.stderr
     return json.loads(result.stdout)
 

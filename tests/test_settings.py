@@ -112,7 +112,7 @@ def test_the_command_line_defaults_are_the_settings_defaults():
     args = build_parser().parse_args(["ingest", "DIR"])
     ingest = IngestSettings()
     assert (args.demosaic, args.compression) == (ingest.demosaic, ingest.compression)
-    assert args.jobs is None  # and the ingest command reads None as IngestSettings.jobs
+    assert args.jobs == RunOn.jobs == "auto"  # the ingest command's IngestSettings.jobs: RunOn's workers
 
 
 def test_the_demo_builds_the_stage_settings_it_always_ran_with():
@@ -126,7 +126,7 @@ def test_the_demo_builds_the_stage_settings_it_always_ran_with():
     assert demo.fit == FitSettings(iterations=3, spp=8, max_width=48, quality="preview", seed=5)
     assert demo.fit_material == "cotton"
     assert demo.render == RenderSettings(quality="preview", seed=5)
-    assert demo.compare == CompareSettings() and demo.ingest == IngestSettings()
+    assert demo.compare == CompareSettings() and demo.ingest == IngestSettings(jobs=RunOn().workers)  # --jobs auto
 
 
 def _key(model: str) -> SceneKey:

@@ -4,12 +4,14 @@ import hashlib
 import io
 import json
 import os
+import re
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import REFERENCE, capture, gradient_scene, run_cli
+from gallery_workspace import MATRIX, SESSION, SHOTS, gallery_workspace  # noqa: F401  (a fixture)
 from starlette.testclient import TestClient
 
 from catalog import Workspace
@@ -363,15 +365,223 @@ def test_every_metric_of_the_vocabulary_is_shown_labelled_and_sortable(client):
     shot = client.get(f"/s/demo/shot/{shot_id}").text
     for name, metric in METRICS.items():
         direction = "lower" if metric.lower_is_better else "higher"
-        assert f'{direction} is better)">{metric.label}</th>' in session and f">{metric.label}</th>" in shot
+        head = f'data-metric="{name}" title="{html_escape(metric.meaning)} ({direction} is better)">{html_escape(metric.label)}<'
+        assert head in session and head in shot
         assert f'<option value="{name}"' in client.get(f"/s/demo/m/cotton?sort={name}").text
         items = client.get(f"/api/s/demo/m/cotton?sort={name}&model=fiber").json()["items"]
         values = [item["metrics"]["fiber"][name] for item in items]
         assert None not in values and values == sorted(values)
-    # A cotton yarn is 2.1 pixels in the suite's half-size demo (silk's 0.85: no spectrum band above it, its
-    # spectrum distance missing): every new metric is there.
+    # A cotton yarn is 7.3 pixels in the suite's half-size demo (the macro framing resolves the weave): every new
+    # metric is there.
     panes = client.get(f"/api/s/demo/shot/{shot_id}").json()["panes"]
     for pane in panes[1:]:
-        assert pane["render"]["yarn_scale_px"] == pytest.approx(2.13, abs=0.01)
+        assert pane["render"]["yarn_scale_px"] == pytest.approx(7.30, abs=0.01)
         assert all(pane["metrics"][name] is not None for name in ("yarn_scale_error", "histogram_distance",
                                                                    "spectrum_distance"))  # fmt: skip
+
+
+# -- the small gallery workspace (tests/gallery_workspace.py): legends, directions, thumbnails, configuration, fits --
+
+
+@pytest.fixture(scope="module")
+def small(gallery_workspace):  # noqa: F811
+    return TestClient(create_app(gallery_workspace))
+
+
+def _srgb_to_linear(encoded: np.ndarray) -> np.ndarray:
+    v = np.asarray(encoded, dtype=np.float64) / 255
+    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+
+
+def test_each_legend_is_the_colour_scale_compare_draws_its_error_image_with():
+    """The legend's colour bar, sampled at its positions, against `compare`'s own error images of photographs
+    and renders made to have exactly those errors; beyond the scale's ends the image saturates to the end colours."""
+    from compare.error_images import error_images
+    from configuration.vocabulary import ERROR_IMAGE_SCALES, ERROR_IMAGES
+    from web.images import LEGEND_SAMPLES, legend_colours
+
+    assert set(ERROR_IMAGE_SCALES) == set(ERROR_IMAGES)
+    positions = np.linspace(0.0, 1.0, LEGEND_SAMPLES)
+    false_colour, flip = ERROR_IMAGE_SCALES["false_colour"], ERROR_IMAGE_SCALES["flip"]
+    signed = false_colour.low + positions * (false_colour.high - false_colour.low)
+    beyond = np.array([false_colour.low - 0.3, false_colour.high + 0.7])  # saturate
+    errors = np.concatenate([signed, beyond])
+    photo = np.full((1, errors.size, 3), 0.5)
+    render = photo * (1 + errors)[None, :, None]  # the same relative error in every channel, so in luminance
+    flip_error = np.concatenate([flip.low + positions * (flip.high - flip.low), [flip.high + 1.0, flip.low - 1.0]])
+    maps = error_images(photo, render, np.ones((1, errors.size), bool), flip_error[None, :], epsilon=1e-9)
+    for name, drawn in (("false_colour", maps["false_colour"][0]), ("flip", maps["flip"][0])):
+        bar = np.array(legend_colours(name))
+        assert bar.shape == (LEGEND_SAMPLES, 3)
+        shown = np.round(drawn.astype(np.float64) * 255)  # as the viewer paints a display-referred image
+        np.testing.assert_allclose(shown[:LEGEND_SAMPLES], bar, atol=1)
+        np.testing.assert_allclose(shown[LEGEND_SAMPLES:], bar[[0, -1]] if name == "false_colour" else bar[[-1, 0]],
+                                   atol=1)  # fmt: skip
+    assert not np.allclose(legend_colours("false_colour")[0], legend_colours("false_colour")[-1])
+    assert legend_colours("relative") is None  # linear: the viewer draws its bar through the exposure
+
+
+def test_every_page_heads_each_metric_with_its_direction_and_meaning(small):
+    """Session, material (table, sort menu, cards) and shot pages: every metric of the vocabulary, its label, an
+    arrow for its direction, and on hover its meaning with the direction in words."""
+    from configuration.vocabulary import METRICS
+
+    shot_id = small.get(f"/api/s/{SESSION}/m/cotton").json()["items"][0]["shot_id"]
+    pages = {"session": f"/s/{SESSION}", "material": f"/s/{SESSION}/m/cotton", "shot": f"/s/{SESSION}/shot/{shot_id}"}
+    for page, url in pages.items():
+        html = small.get(url).text
+        heads = dict(re.findall(r'<th class="metric" data-metric="([a-z_]+)" title="([^"]*)">', html))
+        assert set(heads) == set(METRICS), page
+        for name, metric in METRICS.items():
+            words = "lower is better" if metric.lower_is_better else "higher is better"
+            arrow = "↓" if metric.lower_is_better else "↑"
+            assert heads[name] == html_escape(f"{metric.meaning} ({words})"), (page, name)
+            label = re.search(rf'data-metric="{name}" title="[^"]*">(?:<a [^>]*>)?([^<]*)(?:</a>)?'
+                              rf'<span class="direction" aria-label="{words}">{arrow}</span>', html)  # fmt: skip
+            assert label and label.group(1) == html_escape(metric.label), (page, name)
+    material = small.get(pages["material"] + "?sort=ssim").text
+    for name, metric in METRICS.items():
+        words = "lower is better" if metric.lower_is_better else "higher is better"
+        assert f'<option value="{name}" title="{html_escape(metric.meaning)}">{html_escape(metric.label)} ({words})' \
+               f"</option>" in material.replace(" selected", "")  # fmt: skip
+    card = re.search(r'<span class="metric" title="([^"]*)">([^<]*)</span>', material)
+    assert card.group(1) == html_escape(f"{METRICS['ssim'].meaning} (higher is better)") and "↑" in card.group(2)
+
+
+def html_escape(text: str) -> str:
+    import html
+
+    return html.escape(text, quote=True).replace("&#x27;", "&#39;")
+
+
+def _table_rows(html: str) -> list[str]:
+    body = re.search(r'<table class="metrics" id="configuration-table">.*?<tbody>(.*?)</tbody>', html, re.S).group(1)
+    return re.findall(r'<tr class="(fit|holdout)" data-shot="(\d+)">', body)
+
+
+def test_the_configuration_table_sorts_by_every_metric_best_first_and_filters_by_split(small):
+    """Each metric's heading links to the table sorted by it, best first (ascending where lower is better), and
+    again reversed; the rows are the API's, in the order of their values; a split shows only its shots."""
+    from configuration.vocabulary import METRICS
+
+    base = f"/s/{SESSION}/m/cotton"
+    for name, metric in METRICS.items():
+        first = small.get(f"{base}?model=volume-bcsdf").text
+        link = re.search(rf'data-metric="{name}" title="[^"]*"><a href="([^"]*)">', first).group(1).replace("&amp;", "&")
+        best_first = "order=asc" if metric.lower_is_better else "order=desc"
+        assert f"sort={name}" in link and best_first in link and "model=volume-bcsdf" in link
+        sorted_page = small.get(base + link).text
+        api = small.get(f"/api/s/{SESSION}/m/cotton" + link).json()
+        values = [item["metrics"]["volume-bcsdf"][name] for item in api["items"]]
+        assert None not in values and values == sorted(values, reverse=not metric.lower_is_better), name
+        assert [int(shot) for _, shot in _table_rows(sorted_page)] == [item["shot_id"] for item in api["items"]]
+        again = re.search(rf'data-metric="{name}" title="[^"]*"><a href="([^"]*)">', sorted_page).group(1)
+        assert ("order=desc" if metric.lower_is_better else "order=asc") in again  # a second click reverses
+    held_out = small.get(f"{base}?split=holdout&sort=spectrum_distance").text
+    assert {split for split, _ in _table_rows(held_out)} == {"holdout"}
+    assert len(_table_rows(held_out)) == sum(1 for s in SHOTS if s[1] == "cotton" and s[2] == "holdout")
+
+
+def test_thumbnails_are_the_viewers_calibrated_photograph_at_the_viewers_exposure(small, gallery_workspace):  # noqa: F811
+    """The grid's and the session's thumbnail of a shot is the object the viewer shows (the photograph with the
+    calibration's matrix applied), exposed as the viewer opens it (its 99th percentile of luminance white)."""
+    from PIL import Image
+
+    from web.images import auto_exposure_ev
+
+    configurations = small.get(f"/api/s/{SESSION}/m/cotton").json()["items"]
+    with Workspace(gallery_workspace, read_only=True) as ws:
+        raw = {r.shot_id: ws.objects.get(r.object_sha256)["RGB"] for r in ws.images.of_session(SESSION)}
+        for item in configurations:
+            shot = small.get(f"/api/s/{SESSION}/shot/{item['shot_id']}").json()
+            assert item["photo"] == shot["panes"][0]["object"] and item["calibrated"] is True
+            photo = ws.objects.get(item["photo"])["RGB"].astype(np.float64)
+            np.testing.assert_allclose(photo, raw[item["shot_id"]] @ MATRIX.T, rtol=1e-5, atol=1e-6)
+            ev = shot["auto_ev"]
+            assert ev == auto_exposure_ev(photo) and round(ev * 10) == pytest.approx(ev * 10)
+            luminance = photo.reshape(-1, 3) @ np.array([0.2126, 0.7152, 0.0722])
+            assert np.percentile(luminance, 99) * 2**ev == pytest.approx(1.0, abs=0.04)  # white, to 0.05 EV
+            png = small.get(f"/thumbs/{item['photo']}.png?w={photo.shape[1] // 2}")
+            thumb = _srgb_to_linear(np.asarray(Image.open(io.BytesIO(png.content)).convert("RGB")))
+            expected = np.minimum(photo * 2**ev, 1.0).reshape(-1, 3).mean(axis=0)
+            np.testing.assert_allclose(thumb.reshape(-1, 3).mean(axis=0), expected, rtol=0.02)
+    session = small.get(f"/api/s/{SESSION}").json()
+    assert session["materials"][0]["thumbnail"] == configurations[0]["photo"]
+    assert auto_exposure_ev(np.zeros((4, 4, 3))) == 0.0 and auto_exposure_ev(np.full((4, 4, 3), 2.0**-20)) == 16.0
+
+
+def test_the_viewer_page_says_the_shots_configuration_and_exposure(small):
+    for file, material, split, exposure, light in SHOTS:
+        item = next(i for i in small.get(f"/api/s/{SESSION}/m/{material}").json()["items"] if i["file"] == file)
+        html = small.get(f"/s/{SESSION}/shot/{item['shot_id']}").text
+        facts = dict(re.findall(r'<td id="config-([a-z]+)">(.*?)</td>', html, re.S))
+        assert facts["split"].startswith("held out" if split == "holdout" else "fit")
+        assert "at (0.000, -0.120, 0.120) m, looking at (0.000, 0.000, 0.000) m" in facts["camera"]
+        assert "field of view 3.00°" in facts["camera"]
+        assert f"at ({light[0]:.3f}, {light[1]:.3f}, {light[2]:.3f}) m; 2 W/sr" in facts["light"]
+        assert "D65" in facts["light"] and facts["sample"] == "size 50 × 50 mm; rotation 0°"
+        shutter = f"1/{round(1 / exposure.exposure_s)} s"
+        assert facts["exposure"].startswith(f"ISO {exposure.iso}, {shutter}, f/{exposure.f_number:g};"), facts
+        scale = (REFERENCE.iso / exposure.iso) * (REFERENCE.exposure_s / exposure.exposure_s) * (
+            exposure.f_number / REFERENCE.f_number) ** 2  # fmt: skip
+        assert f"normalised ×{scale:.4g}" in facts["exposure"]
+
+
+def test_the_material_page_shows_each_models_newest_fit_with_its_bounds_and_errors(small, gallery_workspace, tmp_path):  # noqa: F811
+    """Per model its newest fit: the parameters (a value at an end of its domain said so), and the mean of its
+    per-shot errors on fit and held-out shots, recomputed here from the stored renders and photographs."""
+    import shutil
+
+    from catalog import FitRecord
+    from configuration import FIBER_PARAMETER_DOMAIN
+    from configuration.sample_region import sample_region_mask
+
+    data = small.get(f"/api/s/{SESSION}/m/cotton").json()
+    assert [fit["model"] for fit in data["fits"]] == ["fiber", "volume-bcsdf"]
+    html = small.get(f"/s/{SESSION}/m/cotton").text
+    sections = dict(re.findall(r'<section class="fit-summary" data-model="([a-z-]+)">(.*?)</section>', html, re.S))
+    assert set(sections) == {"fiber", "volume-bcsdf"}
+    bound_rows = re.findall(r'<tr class="parameter at-bound" data-parameter="([a-z_]+)">.*?ended at its (\w+) bound',
+                            sections["fiber"], re.S)  # fmt: skip
+    assert bound_rows == [("beta_tt_deg", "upper")] and f"[{FIBER_PARAMETER_DOMAIN['beta_tt_deg'][0]:g}, 45]" in \
+        sections["fiber"]  # fmt: skip
+    assert "at-bound" not in sections["volume-bcsdf"]
+    with Workspace(gallery_workspace, read_only=True) as ws:
+        photos = {c.shot_id: c.photo_sha256 for c in ws.comparisons.of_session(SESSION)}
+        rows = {r.shot_id: r for r in ws.images.of_session(SESSION)}
+        for fit in data["fits"]:
+            per_split = {}
+            for evaluation in ws.fits.evaluations(fit["id"]):
+                photo = ws.objects.get(photos[evaluation.shot_id])["RGB"].astype(np.float64)
+                render = ws.objects.get(evaluation.render_sha256)["RGB"].astype(np.float64)
+                row = rows[evaluation.shot_id]
+                usable = sample_region_mask(row.configuration, (row.width, row.height))
+                per_split.setdefault(evaluation.split, []).append(np.sqrt(((render - photo)[usable] ** 2).mean()))
+            for split, rmse in per_split.items():
+                assert fit["errors"][split]["shots"] == len(rmse)
+                assert fit["errors"][split]["rmse"] == pytest.approx(np.mean(rmse), rel=1e-5)
+                assert f"<td>{fit['errors'][split]['rmse']:.3g}</td>" in sections[fit["model"]]
+    # Silk's fits stored what ended at a bound (the fit's own figure, per channel) and which parameters they moved:
+    # its microflake fit moved only its own two, and held the fiber parameters at their starting values.
+    silk = dict(re.findall(r'<section class="fit-summary" data-model="([a-z-]+)">(.*?)</section>',
+                           small.get(f"/s/{SESSION}/m/silk").text, re.S))  # fmt: skip
+    assert list(silk) == ["fiber", "microflake"]
+    assert re.findall(r'<tr class="parameter at-bound" data-parameter="([a-z_]+)">.*?<span class="at-bound">(.*?)</span>',
+                      silk["fiber"], re.S) == [
+        ("c_tt", "B: ended at its lower bound")]  # fmt: skip
+    held = re.findall(r'<tr class="parameter held" data-parameter="([a-z_]+)"', silk["microflake"])
+    assert held == list(FIBER_PARAMETER_DOMAIN) and "at-bound" not in silk["microflake"]
+    assert re.search(r'data-parameter="sggx_sigma"><td>sggx_sigma</td><td>0.3</td>\s*<td>–</td>', silk["microflake"])
+    assert '<p class="warning fit-warning">the photographs hardly constrain sggx_sigma' in silk["microflake"]
+    assert '<p class="warning fit-warning">c_tt[b] ended at its lower bound</p>' in silk["fiber"]  # the fit's words
+    # A newer fit of a model replaces the older on the page: here one whose beta_TT left the bound.
+    copy = tmp_path / "copy"
+    shutil.copytree(gallery_workspace, copy)
+    with Workspace(copy) as ws:
+        old = ws.fits.newest_of_each_model(SESSION, "cotton")[0]
+        moved = {**old.parameters, "beta_tt_deg": 30.0}
+        newer = ws.fits.add(FitRecord(session=SESSION, material="cotton", model="fiber", calibration_id=None,
+                                      parameters=moved, initial=old.parameters, settings={}, history={}, loss=old.loss,
+                                      iterations=1, seconds=0.0, variant="synthetic", plot=None), [])  # fmt: skip
+    page = TestClient(create_app(copy)).get(f"/s/{SESSION}/m/cotton").text
+    assert f"fit {newer}:" in page and f"fit {old.id}:" not in page and "ended at its" not in page

@@ -30,6 +30,7 @@ import functools
 import os
 import re
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 
 from jinja2 import Environment, FileSystemLoader, select_autoescape
@@ -44,13 +45,14 @@ from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
 from catalog import ObjectStore, Workspace
-from configuration.vocabulary import DISPLAY_REFERRED_IMAGES, ERROR_IMAGES
+from configuration.vocabulary import DISPLAY_REFERRED_IMAGES, ERROR_IMAGE_SCALES, ERROR_IMAGES
 from web import gallery_data
 from web.images import (
     CHART_MAX_WIDTH,
     THUMBNAIL_MAX_WIDTH,
     calibrated_chart_png,
     half_float_buffer,
+    legend_colours,
     rgb_of,
     thumbnail_png,
 )
@@ -60,8 +62,6 @@ THUMBNAIL_CACHE_SIZE = 2048
 _SHA256 = re.compile(r"[0-9a-f]{64}")
 _IMMUTABLE = {"Cache-Control": "public, max-age=31536000, immutable"}
 _SECURITY = {"X-Content-Type-Options": "nosniff", "Content-Security-Policy": "default-src 'self'; img-src 'self' data:"}
-# The difference menu's wording; an error image not named here is shown as its name with spaces.
-_ERROR_IMAGE_LABELS = {"relative": "relative error", "flip": "FLIP"}
 
 
 class RowId(Convertor):
@@ -137,10 +137,19 @@ def _templates() -> Environment:
     templates = Environment(loader=FileSystemLoader(HERE / "templates"), autoescape=select_autoescape(["html"]))
     templates.filters["q"] = url_segment
     templates.filters["num"] = _number
-    templates.filters["error_label"] = lambda name: _ERROR_IMAGE_LABELS.get(name, name.replace("_", " "))
+    templates.filters["error_label"] = lambda name: ERROR_IMAGE_SCALES[name].label
+    templates.filters["shutter"] = _shutter
+    templates.filters["placement"] = _placement
     templates.globals["error_images"] = list(ERROR_IMAGES)
     templates.globals["display_referred_images"] = list(DISPLAY_REFERRED_IMAGES)
+    templates.globals["legends"] = _legends()
     return templates
+
+
+def _legends() -> dict[str, dict]:
+    """Each error image's legend as the viewer draws it: its scale (the vocabulary's) and its colour bar."""
+    return {name: {**asdict(scale), "linear": scale.colormap is None, "colours": legend_colours(name)}
+            for name, scale in ERROR_IMAGE_SCALES.items()}  # fmt: skip
 
 
 def _render_thumbnail(root: Path, sha: str, width: int, display: bool) -> bytes:
@@ -395,6 +404,31 @@ def _name(request: Request, key: str) -> str:
         return base64.urlsafe_b64decode(segment[1:] + "=" * (-len(segment[1:]) % 4)).decode()
     except (ValueError, UnicodeDecodeError):
         raise HTTPException(404, "no such name") from None
+
+
+def _shutter(exposure_s) -> str:
+    """An exposure time as a camera says it: 1/125 s below a second, else seconds."""
+    if not isinstance(exposure_s, int | float) or not exposure_s > 0:
+        return "–"
+    return f"1/{1 / exposure_s:.4g} s" if exposure_s < 1 else f"{exposure_s:.4g} s"
+
+
+_UNITS = {"_m": ("mm", 1000.0), "_mm": ("mm", 1.0), "_deg": ("°", 1.0)}  # a field's name suffix: shown unit, factor
+
+
+def _placement(fields: dict | None) -> str:
+    """A placement's fields in words, each in the unit its name carries (metres as mm): "size 50 × 50 mm; rotation
+    0°"."""
+    if not fields:
+        return "–"
+    said = []
+    for key, value in fields.items():
+        suffix = next((s for s in _UNITS if key.endswith(s)), "")
+        unit, factor = _UNITS.get(suffix, ("", 1.0))
+        values = value if isinstance(value, list | tuple) else [value]
+        numbers = " × ".join(_number(v * factor if isinstance(v, int | float) else v) for v in values)
+        said.append(f"{key.removesuffix(suffix).replace('_', ' ')} {numbers}{' ' if unit == 'mm' else ''}{unit}")
+    return "; ".join(said)
 
 
 def _number(value, digits: int = 4) -> str:

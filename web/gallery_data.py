@@ -8,8 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from catalog import ShotImage, StoredCalibration, StoredComparison, Workspace
+from catalog import ShotImage, StoredCalibration, StoredComparison, StoredFit, Workspace
+from configuration import FIBER_PARAMETER_DOMAIN
 from configuration.vocabulary import METRIC_NAMES, METRICS, MODEL_NAMES, SPLITS
+from web.images import auto_exposure_ev, rgb_of
 
 PAGE_SIZE = 48
 # The metrics as the pages head their columns: label, which way is better, meaning (the vocabulary's), by name.
@@ -21,8 +23,13 @@ class NotFound(LookupError):
     """A session, material or shot the workspace does not have."""
 
 
+def _model_order(model: str) -> tuple:
+    """The vocabulary's order of the models (Khungurn et al. 2015's), others after them by name."""
+    return (MODEL_NAMES.index(model) if model in MODEL_NAMES else len(MODEL_NAMES), model)
+
+
 def _models(names) -> list[str]:
-    return sorted(set(names), key=lambda m: (MODEL_NAMES.index(m) if m in MODEL_NAMES else 99, m))
+    return sorted(set(names), key=_model_order)
 
 
 def sessions(workspace: Workspace) -> list[dict]:
@@ -50,6 +57,14 @@ def _session_rows(workspace: Workspace, session: str) -> tuple[list[ShotImage], 
     return samples, comparisons
 
 
+def _photo_of(row: ShotImage, by_model: dict[str, StoredComparison]) -> tuple[str, bool]:
+    """(object, calibrated) of the photograph a shot is shown by, in the viewer and in every thumbnail alike:
+    the calibrated photograph its comparisons stored (the session's matrix applied), else the ingested image."""
+    if by_model:
+        return next(iter(by_model.values())).photo_sha256, True
+    return row.object_sha256, False
+
+
 def materials(workspace: Workspace, session: str) -> dict:
     """Per material: shots, and per model the mean of each metric over fit and over held-out shots."""
     samples, comparisons = _session_rows(workspace, session)
@@ -67,8 +82,10 @@ def materials(workspace: Workspace, session: str) -> dict:
             "shots": len(shots),
             "fit_shots": sum(r.split == "fit" for r in shots),
             "holdout_shots": sum(r.split == "holdout" for r in shots),
-            "thumbnail": shots[0].object_sha256 if shots else None,
+            "thumbnail": _photo_of(shots[0], comparisons.get(shots[0].shot_id, {}))[0] if shots else None,
             "errors": errors,
+            "fits": [{"id": f.id, "model": f.model, "loss": f.loss, "iterations": f.iterations}
+                     for f in _newest_fits(workspace, session, material)],
             "fit": None if fit is None else {
                 "id": fit.id, "loss": fit.loss, "iterations": fit.iterations,
                 "parameters": fit.parameters, "created_at": fit.created_at,
@@ -97,9 +114,10 @@ def configurations(workspace: Workspace, session: str, material: str, *, sort: s
         if split and row.split != split:
             continue
         by_model = comparisons.get(row.shot_id, {})
+        photo, calibrated = _photo_of(row, by_model)
         items.append({
             "shot_id": row.shot_id, "file": row.file, "split": row.split, "index": row.shot_index,
-            "photo": row.object_sha256, "width": row.width, "height": row.height,
+            "photo": photo, "calibrated": calibrated, "width": row.width, "height": row.height,
             "metrics": {m: by_model[m].metrics for m in by_model},
         })  # fmt: skip
     if sort != "shot":
@@ -116,8 +134,68 @@ def configurations(workspace: Workspace, session: str, material: str, *, sort: s
         "session": session, "material": material, "models": models, "sort": sort, "model": model,
         "descending": descending, "split": split or None, "page": page, "pages": pages, "total": len(items),
         "items": items[(page - 1) * PAGE_SIZE : page * PAGE_SIZE], "metrics": list(METRIC_NAMES),
-        "metric_info": METRIC_INFO,
+        "metric_info": METRIC_INFO, "fits": [_fit_summary(workspace, fit) for fit in _newest_fits(workspace, session,
+                                                                                                 material)],
     }  # fmt: skip
+
+
+def _newest_fits(workspace: Workspace, session: str, material: str) -> list[StoredFit]:
+    """The newest fit of each model of the material, in the models' order."""
+    return sorted(workspace.fits.newest_of_each_model(session, material), key=lambda fit: _model_order(fit.model))
+
+
+BOUND_TOLERANCE = 1e-3  # a fitted value within this share of its domain's width of an end "ended at the bound"
+
+
+def _at_bound(value: float, low: float, high: float) -> str | None:
+    """"lower" or "upper" when `value` ended at that end of [low, high] (BOUND_TOLERANCE), else None."""
+    margin = BOUND_TOLERANCE * (high - low)
+    return "lower" if value <= low + margin else "upper" if value >= high - margin else None
+
+
+def _slot(label: str) -> tuple[str, int]:
+    """A fit's slot label ("c_r[g]", "beta_r_deg") as (parameter, channel)."""
+    name, _, channel = label.partition("[")
+    return name, "rgb".index(channel[0]) if channel else 0
+
+
+def _fit_parameters(parameters: dict, history: dict) -> list[dict]:
+    """A fit's parameters for the page: each value (RGB as three), its domain where the vocabulary has one
+    (FIBER_PARAMETER_DOMAIN), whether the fit moved it (the history's slot `labels`; a fit that stored none moved
+    them all), and per value the bound it ended at: the fit's own `at_bound` when it stored one, else measured
+    here against the domain."""
+    fitted = {_slot(label)[0] for label in history.get("labels", [])} or set(parameters)
+    stored = {_slot(label): side for label, side in history["at_bound"].items()} if "at_bound" in history else None
+    order = list(FIBER_PARAMETER_DOMAIN)
+    rows = []
+    for name, value in sorted(parameters.items(), key=lambda item: (order.index(item[0]) if item[0] in order
+                                                                     else len(order), item[0])):  # fmt: skip
+        values = [float(v) for v in value] if isinstance(value, list | tuple) else [float(value)]
+        low, high, _ = FIBER_PARAMETER_DOMAIN.get(name, (None, None, False))
+        if name not in fitted:
+            bounds = [None] * len(values)
+        elif stored is not None:
+            bounds = [stored.get((name, channel)) for channel in range(len(values))]
+        else:
+            bounds = [None if low is None else _at_bound(v, low, high) for v in values]
+        rows.append({"name": name, "numbers": values, "low": low, "high": high, "fitted": name in fitted,
+                     "at_bound": bounds})  # fmt: skip
+    return rows
+
+
+def _fit_summary(workspace: Workspace, fit: StoredFit) -> dict:
+    """One model's newest fit of a material: its parameters (bounds noted) and its errors on fit and held-out
+    shots (the mean over its per-shot evaluations)."""
+    evaluations = workspace.fits.evaluations(fit.id)
+    errors = {}
+    for split in SPLITS:
+        chosen = [e for e in evaluations if e.split == split]
+        errors[split] = {"shots": len(chosen),
+                         "loss": float(np.mean([e.loss for e in chosen])) if chosen else None,
+                         "rmse": float(np.mean([e.rmse for e in chosen])) if chosen else None}  # fmt: skip
+    return {"id": fit.id, "model": fit.model, "created_at": fit.created_at, "iterations": fit.iterations,
+            "loss": fit.loss, "parameters": _fit_parameters(fit.parameters, fit.history), "errors": errors,
+            "warnings": list(fit.history.get("warnings", []))}  # fmt: skip
 
 
 def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
@@ -128,8 +206,8 @@ def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
         raise NotFound(f"no sample shot {shot_id} in session {session!r}")
     by_model = comparisons.get(shot_id, {})
     panes = []
-    photo = next(iter(by_model.values())).photo_sha256 if by_model else row.object_sha256
-    panes.append({"key": "photo", "label": "photograph" + ("" if by_model else " (uncalibrated)"), "object": photo})
+    photo, calibrated = _photo_of(row, by_model)
+    panes.append({"key": "photo", "label": "photograph" + ("" if calibrated else " (uncalibrated)"), "object": photo})
     for model in _models(by_model):
         c = by_model[model]
         panes.append({
@@ -139,11 +217,14 @@ def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
             "render": {"quality": c.quality, "spp": c.spp, "fit_id": c.fit_id, "aligned": c.aligned,
                        "shift": [c.shift_y, c.shift_x], "pixels": c.pixels, "yarn_scale_px": c.yarn_scale_px},
         })  # fmt: skip
+    image = workspace.images.get(row.image_id)
     return {
         "session": session, "shot_id": shot_id, "file": row.file, "material": row.material,
         "split": row.split, "width": row.width, "height": row.height,
         "configuration": row.configuration.to_dict(), "panes": panes, "metrics": list(METRIC_NAMES),
-        "metric_info": METRIC_INFO,
+        "metric_info": METRIC_INFO, "auto_ev": auto_exposure_ev(rgb_of(workspace.objects.get(photo))),
+        "exposure": {"iso": image.iso, "exposure_s": image.exposure_s, "f_number": image.f_number,
+                     "scale": image.scale, "clipped_fraction": image.clipped_fraction},
     }  # fmt: skip
 
 

@@ -97,21 +97,54 @@ class Fibers:
 
     def write(self, path: str | os.PathLike, *, mitsuba_padding: bool = False) -> Path:
         """The fiber text format ('x y z radius' per control point, a blank line between fibers; the
-        format `load_fibers` reads and Mitsuba's curve shapes load), written atomically. With
-        `mitsuba_padding`, a far-away dummy curve follows, which Mitsuba 3.9.1 needs."""
+        format `load_fibers` reads and Mitsuba's curve shapes load), written atomically, every value with
+        7 significant digits. With `mitsuba_padding`, a far-away dummy curve follows, which Mitsuba 3.9.1
+        needs."""
         target = Path(path)
-        rows = np.column_stack([self.points, self.radii])
-        # One C-level format over all rows (a Python loop per value costs seconds per million points).
-        text = ("%.7g %.7g %.7g %.7g\n" * len(rows)) % tuple(rows.ravel())
-        lines = text.split("\n")
-        body = "\n\n".join("\n".join(lines[a:b]) for a, b in zip(self.offsets[:-1], self.offsets[1:], strict=True))
+        points, radii, offsets = self.points, self.radii, self.offsets
         if mitsuba_padding:
-            dummy = np.column_stack([_DUMMY_CURVE, np.full(4, 1e-3)])
-            body = (body + "\n\n" if body else "") + ("%.7g %.7g %.7g %.7g\n" * 4) % tuple(dummy.ravel())
+            points = np.concatenate([points, _DUMMY_CURVE])
+            radii = np.concatenate([radii, np.full(len(_DUMMY_CURVE), 1e-3)])
+            offsets = np.concatenate([offsets, [offsets[-1] + len(_DUMMY_CURVE)]])
+        rows = _scientific_text(np.column_stack([points, radii]))  # (P, 4, width) characters
+        count, _, width = rows.shape
+        line = np.full((count, 4 * (width + 1)), ord(" "), dtype=np.uint8)
+        for column in range(4):
+            line[:, column * (width + 1) : column * (width + 1) + width] = rows[:, column]
+        line[:, -1] = ord("\n")
+        # A blank line between fibers: one more newline after each fiber's last point but the last fiber's.
+        body = np.insert(line.ravel(), offsets[1:-1] * line.shape[1], ord("\n")).tobytes()
         tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-        tmp.write_text(body.rstrip("\n") + "\n")
+        tmp.write_bytes(body)
         tmp.replace(target)
         return target
+
+
+def _scientific_text(values: np.ndarray) -> np.ndarray:
+    """Each value as the 13 ASCII characters of '%+.6e' (7 significant digits), vectorised: Python's own
+    formatting costs seconds per million fibers' control points, most of a preview scene's building."""
+    magnitude = np.abs(values.astype(np.float64))
+    zero = magnitude < 1e-99
+    exponent = np.floor(np.log10(np.where(zero, 1.0, magnitude))).astype(np.int64)
+    mantissa = np.rint(magnitude / 10.0**exponent * 1e6).astype(np.int64)
+    carry = mantissa >= 10_000_000  # 9.9999995 rounds up to 10.00000: one more decade
+    exponent[carry] += 1
+    mantissa[carry] = np.rint(magnitude[carry] / 10.0 ** exponent[carry] * 1e6).astype(np.int64)
+    mantissa[zero], exponent[zero] = 0, 0
+    if np.abs(exponent).max(initial=0) > 99:
+        raise ValueError("fiber coordinates and radii must lie within 1e-99 and 1e99")
+    text = np.empty((*values.shape, 13), dtype=np.uint8)
+    rest = mantissa.astype(np.int32)
+    for position in (8, 7, 6, 5, 4, 3, 1):  # the mantissa's digits, last first
+        rest, digit = np.divmod(rest, 10)
+        text[..., position] = digit + ord("0")
+    text[..., 0] = np.where(values < 0, ord("-"), ord("+"))
+    text[..., 2] = ord(".")
+    text[..., 9] = ord("e")
+    text[..., 10] = np.where(exponent < 0, ord("-"), ord("+"))
+    text[..., 11] = np.abs(exponent) // 10 + ord("0")
+    text[..., 12] = np.abs(exponent) % 10 + ord("0")
+    return text
 
 
 def load_fibers(path: str | os.PathLike) -> Fibers:
@@ -228,8 +261,10 @@ def _yarn_fibers(spec: WeaveSpec, axis_points: np.ndarray, tangent_axis: int, rn
 
 def generate_fabric(spec: WeaveSpec, region: Region, *, seed: int = 0, density: float = 1.0) -> Fibers:
     """The fibers of `spec` inside `region` (sample frame). `density` in (0, 1] keeps that share of the
-    fibers and widens them by 1/density: the projected area the fibers cover, which decides how much light
-    they intercept, is kept (their volume is not)."""
+    fibers and widens them by 1/density: the projected area the fibers cover is kept (their volume is not),
+    but not their radiance. Measured (fiber model, cotton, front-lit, `benchmarks/trade_curves.py`): at
+    density 0.25 the sample region's mean radiance is x1.46 density 1's, x1.12 when widened by
+    1/sqrt(density) and x0.90 not widened, so no quality preset thins (`render_backend.quality`)."""
     if not 0 < density <= 1:
         raise ValueError(f"fiber density {density}: expected a value in (0, 1]")
     if spec.weave not in WEAVES:

@@ -10,8 +10,9 @@
 | cotton    | plain            | 0.30 mm      | 2 x 30         | 7 um         | 0.6 / 1.4                    |
 
 Real yarns hold more fibers than these; the counts are what renders in reasonable
-time, with `density` (a quality dial) trading fibers for width. The fiber
-parameters are starting points for a fit, not measurements.
+time (`generate_fabric`'s `density` trades fibers for width, at a measured cost
+in radiance: no quality preset uses it). The fiber parameters are starting
+points for a fit, not measurements.
 """
 
 from __future__ import annotations

@@ -98,6 +98,7 @@ class FiberSGGX:
         self.sigma = float(props.get("sigma", 0.1))
         if not 0.0 < self.sigma <= 1.0:
             raise ValueError(f"{PLUGIN.name}: sigma = {self.sigma} must lie in (0, 1]")
+        self.sigma = dr.opaque(mi.Float, self.sigma)  # a value, not a literal: a microflake fit differentiates it
         self.m_flags = mi.PhaseFunctionFlags.Anisotropic | mi.PhaseFunctionFlags.Microflake
         self.m_components = [self.m_flags]
 
@@ -137,6 +138,10 @@ class FiberSGGX:
 
     def traverse(self, callback):
         callback.put("orientation", self.orientation, mi.ParamFlags.NonDifferentiable)
+        callback.put("sigma", self.sigma, mi.ParamFlags.Differentiable)
+
+    def parameters_changed(self, keys):
+        dr.make_opaque(self.sigma)
 
     def to_string(self):
         return f"FiberSGGX[sigma={self.sigma}]"

@@ -1,4 +1,5 @@
-"""`swatchlab calibrate`: calibrate a session's chart shot and catalogue the calibration (never overwriting one)."""
+"""`swatchlab calibrate`: calibrate a session's chart shot and catalogue the calibration (never overwriting one),
+with its geometry check; `--solve-pose`: the camera pose its chart gives."""
 
 from __future__ import annotations
 
@@ -54,13 +55,18 @@ def report_path(workspace: Workspace, session_name: str, settings: CalibrateSett
     return (workspace.root / "reports" / f"calibration-{safe}-{uuid.uuid4().hex[:8]}.png").absolute()
 
 
-def calibrate_session(workspace: Workspace, session_name: str, settings: CalibrateSettings) -> dict:
-    """Calibrate the session's chart shot as `settings` says; returns the stored JSON report (with
-    `report_png`, the report PNG's absolute path, or None)."""
-    from calib.calibrate import calibrate_chart
-    from calib.report import write_report_png
+def geometry_report(image, clipped, detection, configuration) -> dict:
+    """The chart shot's geometry check (`calib.geometry_check`) as the calibration stores it: the measured and
+    projected patch centres, RMS and max in pixels, the warning above 2 px; or `{"error": why}`."""
+    from calib.geometry_check import PoseError, check_geometry
 
-    shot = settings.shot
+    try:
+        return check_geometry(image, clipped, detection, configuration).to_dict()
+    except PoseError as error:
+        return {"error": str(error), "rms_px": None, "max_px": None, "warning": None}
+
+
+def _chart_row(workspace: Workspace, session_name: str, shot: str | None):
     rows = workspace.images.of_session(session_name)
     if not rows:
         known = ", ".join(workspace.images.sessions()) or "none yet"
@@ -72,10 +78,34 @@ def calibrate_session(workspace: Workspace, session_name: str, settings: Calibra
     row = charts[0]
     image = workspace.objects.get(row.object_sha256)["RGB"]
     clipped = workspace.objects.get(row.mask_sha256)["Y"] > 0 if row.mask_sha256 else None
+    return row, image, clipped
+
+
+def solve_session_pose(workspace: Workspace, session_name: str, settings: CalibrateSettings) -> dict:
+    """`calibrate --solve-pose`: the camera pose the session's chart shot gives (`calib.geometry_check`), the
+    manifest lines that would fix the camera, and the reprojection error before and after. Stores nothing.
+    Raises CalibrateJobError, or ChartNotFound / PoseError (calib) when the chart gives no pose."""
+    from calib.chart_detection import detect_chart
+    from calib.geometry_check import solve_camera_pose
+
+    row, image, clipped = _chart_row(workspace, session_name, settings.shot)
+    detection = detect_chart(image, corners_px=row.configuration.chart.corners_px)
+    solution = solve_camera_pose(image, clipped, detection, row.configuration)
+    return {"shot": row.file, "detection": detection.source, **solution.to_dict()}
+
+
+def calibrate_session(workspace: Workspace, session_name: str, settings: CalibrateSettings) -> dict:
+    """Calibrate the session's chart shot as `settings` says; returns the stored JSON report (with
+    `report_png`, the report PNG's absolute path, or None)."""
+    from calib.calibrate import calibrate_chart
+    from calib.report import write_report_png
+
+    row, image, clipped = _chart_row(workspace, session_name, settings.shot)
     started = time.perf_counter()
     result = calibrate_chart(image, clipped, row.configuration, spp=settings.spp, seed=settings.seed,
                              objective=settings.objective)  # fmt: skip
     report = result.to_dict(row.file)
+    report["geometry"] = geometry_report(image, clipped, result.detection, row.configuration)
     report_png = report_path(workspace, session_name, settings)
     if report_png is not None:
         try:
@@ -87,3 +117,14 @@ def calibrate_session(workspace: Workspace, session_name: str, settings: Calibra
     workspace.calibrations.add(shot_id=row.shot_id, image_id=row.image_id, report=report, spp=settings.spp,
                                seconds=time.perf_counter() - started)  # fmt: skip
     return report
+
+
+def geometry_line(geometry: dict) -> str:
+    """The calibrate table's geometry line, from a stored report's `geometry`."""
+    if geometry.get("rms_px") is None:
+        return f"geometry check: not measured ({geometry.get('error', 'no geometry check in this report')})"
+    verdict = "off: see the warning" if geometry["warning"] else "agrees with the manifest"
+    return (
+        f"geometry check: the chart's patch centres lie {geometry['rms_px']:.2f} px RMS (max"
+        f" {geometry['max_px']:.2f}, {geometry['patches_used']} patches) from the manifest's projection: {verdict}"
+    )

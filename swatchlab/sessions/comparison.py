@@ -85,7 +85,16 @@ def compare_session(workspace: Workspace, session_name: str, settings: CompareSe
                     retries: int = DEFAULT_RETRIES, on_progress: Callable[[dict], None] | None = None) -> dict:  # fmt: skip
     """Compare every newest render of the session as `settings` says, on `executor` (in this process when
     None); returns the comparisons (compared, unchanged, or failed with its error) and their aggregates
-    (`aggregate`). Only this process writes the catalogue and the store, each comparison as it arrives."""
+    (`aggregate`). Only this process writes the catalogue and the store, each comparison as it arrives. A
+    second compare of the session meanwhile waits for this one (the workspace's stage lock, one line on
+    stderr), then finds its comparisons `unchanged`."""
+    with workspace.stage_lock(session_name, "compare"):
+        return _compare_locked(workspace, session_name, settings, executor, retries, on_progress)
+
+
+def _compare_locked(workspace: Workspace, session_name: str, settings: CompareSettings, executor, retries: int,
+                    on_progress: Callable[[dict], None] | None) -> dict:  # fmt: skip
+    """`compare_session`'s work, under the session's compare lock: planned from what the catalogue holds now."""
     align, uncalibrated = settings.align, settings.uncalibrated
     manifest = workspace.images.newest_manifest(session_name)
     if manifest is None:

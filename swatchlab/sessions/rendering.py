@@ -1,7 +1,7 @@
 """`swatchlab render`: render every sample shot of a session in its own configuration, and catalogue each render.
 
 Each shot renders at its photograph's resolution, with its material's fiber
-parameters: its latest fit's (`swatchlab fit`) when there is one, else the
+parameters: that model's latest fit's (`swatchlab fit`) when there is one, else the
 preset's overridden by the manifest's `[materials.M.parameters]`.
 """
 
@@ -40,6 +40,9 @@ class RenderOutcome:
     fit_id: int | None = None  # the fit whose parameters it used; None: preset and manifest
     target_noise: float | None = None
     error: str | None = None  # why it failed
+    render_id: int | None = None  # its catalogue row
+    width: int | None = None  # its size: the photograph's, or a quick look's (`render_size`)
+    height: int | None = None
 
 
 def material_parameters(spec: MaterialSpec) -> dict:
@@ -77,14 +80,28 @@ def render_session(
     retries: int = DEFAULT_RETRIES,
     on_progress: Callable[[RenderOutcome], None] | None = None,
     on_skip: Callable[[str, str], None] | None = None,
+    resolution: tuple[int, int] | None = None,
+    max_width: int | None = None,
 ) -> list[RenderOutcome]:
     """Render the newest image of every sample shot of `session_name` with `model`, as `settings` says, on
     `executor` (in this process when None); returns one outcome per shot: rendered, reused (another shot's
     identical job), unchanged (this shot's result is already catalogued) or failed (after `retries` more
     attempts; the message says why). A shot the model cannot render (a scanned material for the fiber
-    model) is skipped: `on_skip(file, why)`. Only this process writes the catalogue, each render as it
+    model) is skipped: `on_skip(file, why)`. Each shot renders at its photograph's size, or a quick look's
+    (`resolution` or `max_width`: `render_size`). Only this process writes the catalogue, each render as it
     arrives. The jobs run through one `RenderRunner` of this call's: its scene cache serves them in this
-    process, and each worker process of a pool or cluster holds its own copy (`swatchlab.executors`)."""
+    process, and each worker process of a pool or cluster holds its own copy (`swatchlab.executors`). A
+    second render of the session meanwhile waits for this one (the workspace's stage lock, one line on
+    stderr), then finds its renders `unchanged`."""
+    with workspace.stage_lock(session_name, "render"):
+        return _render_locked(workspace, session_name, model, settings, executor, retries, on_progress, on_skip,
+                              resolution=resolution, max_width=max_width)  # fmt: skip
+
+
+def _render_locked(workspace: Workspace, session_name: str, model: str, settings: RenderSettings, executor,
+                   retries: int, on_progress, on_skip, *, resolution: tuple[int, int] | None,
+                   max_width: int | None) -> list[RenderOutcome]:  # fmt: skip
+    """`render_session`'s work, under the session's render lock: planned from what the catalogue holds now."""
     manifest = workspace.images.newest_manifest(session_name)
     if manifest is None:
         known = ", ".join(workspace.images.sessions()) or "none yet"
@@ -95,7 +112,8 @@ def render_session(
     shots = [row for row in workspace.images.of_session(session_name) if row.role == "sample"]
     if not shots:
         raise RenderJobError(f"session {session_name!r} has no ingested sample shots to render")
-    planned = _planned_jobs(workspace, session_name, session, shots, model, settings, on_skip)
+    sizes = {row.file: render_size(row, resolution=resolution, max_width=max_width) for row in shots}
+    planned = _planned_jobs(workspace, session_name, session, shots, model, settings, on_skip, sizes)
 
     outcomes: list[RenderOutcome] = []
 
@@ -107,7 +125,7 @@ def render_session(
     to_run: dict[str, list[int]] = {}  # job key -> indices into `planned` (identical jobs render once)
     for index, (row, fit_id, _, key) in enumerate(planned):
         existing = workspace.renders.for_job(key)
-        newest = workspace.renders.newest(row.image_id, model)
+        newest = workspace.renders.newest(row.image_id, model, sizes[row.file])
         if existing is not None and newest is not None and newest.id == existing.id:
             finish(_outcome(workspace, row, existing, "unchanged"))
         elif existing is not None:
@@ -127,8 +145,27 @@ def render_session(
     return sorted(outcomes, key=lambda o: order[o.file])
 
 
+def render_size(row: ShotImage, *, resolution: tuple[int, int] | None = None,
+                max_width: int | None = None) -> tuple[int, int]:  # fmt: skip
+    """The (width, height) shot `row` renders at: its photograph's, or a quick look's: `resolution` (the
+    photograph's aspect ratio to a pixel, else `RenderJobError`), or at most `max_width` wide with the aspect
+    ratio kept. The job's key and the render's row hold the size, so a quick look never stands for a full
+    render (and `compare` refuses one of another size than its photograph)."""
+    width, height = row.width, row.height
+    if resolution is not None:
+        asked_width, asked_height = resolution
+        if abs(asked_width * height - asked_height * width) > max(width, height):  # off by more than a pixel
+            fitting = f"{asked_width}x{max(1, round(asked_width * height / width))}"
+            raise RenderJobError(f"--resolution {asked_width}x{asked_height}: shot {row.file}'s photograph is"
+                                 f" {width}x{height}, another aspect ratio; try {fitting}, or --max-width")  # fmt: skip
+        return asked_width, asked_height
+    if max_width is not None and width > max_width:
+        return max_width, max(1, round(height * max_width / width))
+    return width, height
+
+
 def _planned_jobs(workspace: Workspace, session_name: str, session, shots: list, model: str,
-                  settings: RenderSettings, on_skip) -> list[tuple]:  # fmt: skip
+                  settings: RenderSettings, on_skip, sizes: dict[str, tuple[int, int]]) -> list[tuple]:  # fmt: skip
     """(shot row, fit id, job, key) of each shot `model` can render; `on_skip` hears of the others."""
     from render_backend.models.registry import appearance_model
 
@@ -140,11 +177,11 @@ def _planned_jobs(workspace: Workspace, session_name: str, session, shots: list,
             if on_skip:
                 on_skip(row.file, f"material {spec.name!r} is a scanned grid; the {model} model needs fiber curves")
             continue
-        # The volume models are built from the fiber parameters too, so a fit serves every model.
-        fitted = workspace.fits.newest(session_name, row.material)
+        # Each model renders with its own latest fit (`swatchlab fit --model`); without one, the material's.
+        fitted = workspace.fits.newest(session_name, row.material, model)
         parameters = fitted.parameters if fitted else material_parameters(spec)
         job = RenderJob(configuration=row.configuration, model=model, parameters=parameters, settings=settings,
-                        resolution=(row.width, row.height), fabric=fabric_of(spec, session.root),
+                        resolution=sizes[row.file], fabric=fabric_of(spec, session.root),
                         label=row.file)  # fmt: skip
         planned.append((row, fitted.id if fitted else None, job, job.key()))
     return planned
@@ -174,12 +211,15 @@ def _outcome(workspace: Workspace, shot: ShotImage, render: StoredRender, status
                          render=render.object_sha256, render_path=str(workspace.objects.path(render.object_sha256)),
                          spp=render.spp, seconds=render.seconds, noise=render.noise,
                          fibers_kept=render.fibers_kept, control_points=render.control_points,
-                         fit_id=render.fit_id, target_noise=render.target_noise)  # fmt: skip
+                         fit_id=render.fit_id, target_noise=render.target_noise, render_id=render.id,
+                         width=render.width, height=render.height)  # fmt: skip
 
 
 def render_record(row: ShotImage, result, sha: str, size: int, *, seed: int, fit_id: int | None = None,
                   job_key: str | None = None, target_noise: float | None = None) -> RenderRecord:  # fmt: skip
-    """The catalogue row of `result` (a `RenderResult`) of the shot image `row`, stored as object `sha`."""
+    """The catalogue row of `result` (a `RenderResult`) of the shot image `row`, stored as object `sha`, with
+    the render's own size (a quick look's is smaller than the photograph's)."""
+    height, width = result.image.shape[:2]
     return RenderRecord(
         shot_id=row.shot_id,
         image_id=row.image_id,
@@ -188,8 +228,8 @@ def render_record(row: ShotImage, result, sha: str, size: int, *, seed: int, fit
         quality=result.quality,
         spp=result.spp,
         seed=seed,
-        width=row.width,
-        height=row.height,
+        width=width,
+        height=height,
         seconds=result.seconds,
         noise=result.noise,
         fibers_kept=result.fibers_kept,

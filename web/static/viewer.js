@@ -7,6 +7,8 @@
   // The error images and which of them are display-referred: configuration/vocabulary.py, via the page.
   const DISPLAY_REFERRED = new Set(JSON.parse(root.dataset.displayReferred));
   const DIFF_MODES = ["", ...JSON.parse(root.dataset.errorImages)];
+  // Each error image's scale and colour bar (configuration/vocabulary.py's ERROR_IMAGE_SCALES, via the page).
+  const LEGENDS = JSON.parse(root.dataset.legends);
   const EV_STEP = 0.5;
 
   const HALF = (function () {
@@ -25,6 +27,7 @@
   const state = { ev: 0, zoom: 1, cx: 0, cy: 0, large: 0, diff: "" };
   const images = new Map(); // sha -> {w, h, data: Float32Array}
   let panes = [];
+  let autoEv = 0; // the server's: the exposure the shot's thumbnails are made at
   let width = +root.dataset.width, height = +root.dataset.height;
   const large = document.getElementById("large");
   const canvases = Array.from(document.querySelectorAll(".pane-canvas"));
@@ -114,30 +117,62 @@
     large.dataset.pane = panes[state.large] ? panes[state.large].key : "";
     document.getElementById("large-label").textContent =
       `${state.large + 1}: ${panes[state.large] ? panes[state.large].label : ""}` +
-      (state.large > 0 && state.diff ? ` (${state.diff.replace("_", " ")})` : "");
+      (state.large > 0 && state.diff ? ` (${LEGENDS[state.diff].label})` : "");
     document.querySelectorAll(".pane").forEach((el, i) => el.classList.toggle("active", i === state.large));
     exposure.value = state.ev;
     document.getElementById("ev-value").textContent = `${state.ev >= 0 ? "+" : ""}${state.ev.toFixed(1)} EV`;
     document.getElementById("diff").value = state.diff;
+    drawLegend();
     root.dataset.ev = state.ev.toFixed(2);
     root.dataset.diff = state.diff;
     root.dataset.ready = "1";
+  }
+
+  function legendNumber(legend, value) {
+    if (!legend.percent) return value.toPrecision(2);
+    const percent = 100 * value;
+    if (percent === 0) return "0%";
+    return `${percent > 0 && legend.low < 0 ? "+" : ""}${Math.abs(percent) >= 10 ? percent.toFixed(0) : percent.toPrecision(2)}%`;
+  }
+
+  // The legend of the error image on show: its colour bar as the viewer paints that image, and what its ends mean.
+  function drawLegend() {
+    const box = document.getElementById("legend");
+    const legend = state.diff ? LEGENDS[state.diff] : null;
+    box.hidden = !legend;
+    if (!legend) return;
+    const bar = document.getElementById("legend-bar");
+    const context = bar.getContext("2d");
+    const pixels = context.createImageData(bar.width, bar.height);
+    // A linear image is painted through the exposure: value v shows as srgb(v * 2^ev), so white is 2^-ev.
+    const high = legend.linear ? legend.high * Math.pow(2, -state.ev) : legend.high;
+    for (let x = 0; x < bar.width; x++) {
+      const t = x / (bar.width - 1);
+      const colour = legend.linear ? [srgb(t), srgb(t), srgb(t)]
+        : legend.colours[Math.min(legend.colours.length - 1, Math.round(t * (legend.colours.length - 1)))];
+      for (let y = 0; y < bar.height; y++) {
+        const q = 4 * (y * bar.width + x);
+        pixels.data[q] = colour[0]; pixels.data[q + 1] = colour[1]; pixels.data[q + 2] = colour[2]; pixels.data[q + 3] = 255;
+      }
+    }
+    context.putImageData(pixels, 0, 0);
+    const low = legendNumber(legend, legend.low), top = legendNumber(legend, high);
+    document.getElementById("legend-title").textContent = `${legend.label}: ${legend.quantity}`;
+    document.getElementById("legend-low").textContent = legend.low < 0 ? `≤ ${low}` : low;
+    document.getElementById("legend-mid").textContent = legendNumber(legend, (legend.low + high) / 2);
+    document.getElementById("legend-high").textContent = `≥ ${top}`;
+    document.getElementById("legend-means").textContent =
+      `${legend.low < 0 ? "≤ " : ""}${low}: ${legend.low_means} · ≥ ${top}: ${legend.high_means}`;
+    box.dataset.high = String(high);
   }
 
   function setExposure(ev) { state.ev = Math.round(Math.min(16, Math.max(-16, ev)) * 10) / 10; redraw(); }
   function setZoom(zoom) { state.zoom = Math.min(64, Math.max(0.25, zoom)); redraw(); }
   function fit() { state.zoom = 1; state.cx = width / 2; state.cy = height / 2; redraw(); }
 
-  function autoExposure() {
-    const photo = images.get(panes[0].object);
-    const lum = [];
-    for (let p = 0; p < photo.data.length; p += 3) {
-      lum.push(0.2126 * photo.data[p] + 0.7152 * photo.data[p + 1] + 0.0722 * photo.data[p + 2]);
-    }
-    lum.sort((a, b) => a - b);
-    const level = lum[Math.floor(0.99 * (lum.length - 1))];
-    setExposure(level > 0 ? -Math.log2(level) : 0);
-  }
+  // The photograph's 99th percentile of luminance to white: the server's figure (web/images.py), which its
+  // thumbnails are made with, so that the grid and the viewer agree.
+  function autoExposure() { setExposure(autoEv); }
 
   function imagePoint(canvas, event) {
     const rect = canvas.getBoundingClientRect();
@@ -219,6 +254,7 @@
     const response = await fetch(root.dataset.api);
     const data = await response.json();
     panes = data.panes;
+    autoEv = data.auto_ev;
     width = data.width; height = data.height;
     const wanted = new Set();
     panes.forEach((pane) => {

@@ -1,0 +1,76 @@
+"""Render the demo session's DNGs at a chosen sample budget, for shipping in the repository.
+
+    .venv/bin/python scripts/make_demo_captures.py OUT_DIR [--spp N] [--spp-for MATERIAL=N] [--sampler NAME]
+                                                   [--depth N] [--seed N] [--raw-size WxH]
+
+Writes OUT_DIR/session.toml, the chart, the dark frame and every sample shot (each the mean of two truth renders
+with independent seeds), and OUT_DIR/settings.json: the truth settings (spp, sampler, depth, seeds, the sample's
+offset), the camera model, and per photograph its measured render noise per output pixel, its weave period and
+its render times (`swatchlab.demo.captures`). Prints one line per photograph. At the demo's 320 x 240 photosites
+a shot takes minutes to hours on 2 cores (`benchmarks/truth_noise.py` says how long for 5 % noise): run it on
+a machine with time to spare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from swatchlab.demo.captures import write_demo_captures
+from swatchlab.demo.session import MATERIALS, RAW_SIZE
+from swatchlab.demo.truth import SAMPLERS, TruthSettings
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected WIDTHxHEIGHT in photosites, e.g. 320x240") from None
+    if width < 4 or height < 4 or width % 2 or height % 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected even sizes of at least 4 (a Bayer mosaic)")
+    return height, width
+
+
+def main(argv: list[str] | None = None) -> int:
+    default = TruthSettings()
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("out", type=Path, help="the folder to write the session into (created)")
+    parser.add_argument("--spp", type=int, default=default.spp, help=f"samples per pixel of each of the two "
+                        f"renders a photograph averages (default {default.spp})")  # fmt: skip
+    parser.add_argument("--spp-for", action="append", default=[], metavar="MATERIAL=N",
+                        help="another spp for one material (e.g. silk=2300: its glints need more), repeatable")  # fmt: skip
+    parser.add_argument("--sampler", choices=SAMPLERS, default=default.sampler,
+                        help=f"Mitsuba's sampler (default {default.sampler})")  # fmt: skip
+    parser.add_argument("--depth", type=int, default=default.max_depth,
+                        help=f"path depth (default {default.max_depth})")  # fmt: skip
+    parser.add_argument("--seed", type=int, default=default.seed, help="the first render's Monte Carlo seed")
+    parser.add_argument("--raw-size", type=_size, default=RAW_SIZE, metavar="WxH",
+                        help=f"photosites (default {RAW_SIZE[1]}x{RAW_SIZE[0]}, the demo's)")  # fmt: skip
+    args = parser.parse_args(argv)
+    try:
+        common = TruthSettings(spp=args.spp, sampler=args.sampler, max_depth=args.depth, seed=args.seed)
+        truth = {material: common for material in MATERIALS}
+        for item in args.spp_for:
+            material, _, spp = item.partition("=")
+            if material not in MATERIALS or not spp.isdigit():
+                raise ValueError(f"--spp-for {item!r}: expected MATERIAL=N with MATERIAL one of {', '.join(MATERIALS)}")
+            truth[material] = replace(common, spp=int(spp))
+    except ValueError as error:
+        print(f"make_demo_captures: {error}", file=sys.stderr)
+        return 2
+    settings = write_demo_captures(args.out, truth, raw_size=args.raw_size,
+                                   progress=lambda line: print(line, file=sys.stderr, flush=True))  # fmt: skip
+    print("| photo | material | render noise / output px | weave period px | yarn period px | s / render |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for file, photo in settings["photos"].items():
+        seconds = max(t["wall_s"] for t in photo["render_seconds"])
+        print(f"| {file} | {photo['material']} | {photo['render_noise']:.3f} | {photo['weave_period_px']:.1f} | "
+              f"{photo['yarn_period_px']:.1f} | {seconds:.1f} |")  # fmt: skip
+    print(f"written to {args.out} in {settings['seconds']:.0f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,170 @@
+"""The generator of shipped demo captures: the demo session's DNGs from truth renders at a chosen sample budget,
+with a `settings.json` that says how they were made and what their noise and weave period measure.
+
+Each sample photograph is the mean of two truth renders with independent Monte Carlo seeds (`seed` and
+`seed + NOISE_SEED_OFFSET`); half their difference has the same standard deviation as that mean, so it is the
+photograph's own render noise, measured per output pixel (the 2 x 2 photosites `--demosaic half` bins) in
+units of the mean luminance: by the RMS, by the median (fireflies aside), and through the camera's lens and
+OLPF (the noise the photograph carries into its DNG, before the sensor adds its own, `sensor_noise`, which
+is recorded beside it: the truth's noise should be below the camera's). The weave's period is the peak of the radially averaged power spectrum of the
+photograph's output pixels (`compare.texture.radial_power_spectrum`), beside the period its yarn spacing
+predicts from the framing. `scripts/make_demo_captures.py` runs it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from compare.texture import SPECTRUM_FLOOR, radial_power_spectrum
+from configuration.vocabulary import REC709_LUMINANCE
+from swatchlab.demo.truth import TruthSettings
+
+NOISE_SEED_OFFSET = 1_000_003  # the second render's Monte Carlo seeds: far from the first's seed + shot index
+OUTPUT_BINNING = 2  # photosites per output pixel along each axis (`--demosaic half`)
+
+
+def output_pixels(image: np.ndarray) -> np.ndarray:
+    """H x W x C photosites -> the (H/2) x (W/2) x C output pixels of a 2 x 2 superpixel demosaic (their mean)."""
+    height, width = image.shape[0] // OUTPUT_BINNING * OUTPUT_BINNING, image.shape[1] // OUTPUT_BINNING * OUTPUT_BINNING
+    blocks = np.asarray(image, dtype=np.float64)[:height, :width]
+    return blocks.reshape(height // 2, 2, width // 2, 2, -1).mean(axis=(1, 3))
+
+
+def luminance(image: np.ndarray) -> np.ndarray:
+    """Rec. 709 luminance of linear RGB (H x W x 3)."""
+    return np.asarray(image, dtype=np.float64) @ np.asarray(REC709_LUMINANCE)
+
+
+def relative_noise(render_a: np.ndarray, render_b: np.ndarray) -> float:
+    """The render noise of the mean of two independently seeded renders (H x W x 3, photosites): the RMS over
+    output pixels of half their luminance difference, over the mean luminance."""
+    a, b = luminance(output_pixels(render_a)), luminance(output_pixels(render_b))
+    mean = 0.5 * float(np.mean(a + b))
+    if not mean > 0:
+        raise ValueError("relative noise of a black image: its mean luminance is not > 0")
+    return float(np.sqrt(np.mean((0.5 * (a - b)) ** 2))) / mean
+
+
+def median_relative_noise(render_a: np.ndarray, render_b: np.ndarray) -> float:
+    """`relative_noise` by the median: 1.4826 x the median absolute half difference (a normal's standard
+    deviation; fireflies, a few pixels far out, do not move it), over the mean luminance. Far below
+    `relative_noise` when a few bright outliers carry the noise."""
+    a, b = luminance(output_pixels(render_a)), luminance(output_pixels(render_b))
+    mean = 0.5 * float(np.mean(a + b))
+    if not mean > 0:
+        raise ValueError("relative noise of a black image: its mean luminance is not > 0")
+    return 1.482602218505602 * float(np.median(np.abs(0.5 * (a - b)))) / mean
+
+
+def weave_period_px(image: np.ndarray) -> tuple[float, float]:
+    """(period in output pixels, prominence): the peak of the radially averaged power spectrum of the output
+    pixels' mean-normalised luminance, above 2 / N cycles per pixel (N the shorter side; below it the
+    window leaks the mean), and how far it stands out: its power over the median ring's (0 for an image with
+    no texture; white noise alone gives about 1.3)."""
+    pixels = output_pixels(image)
+    frequencies, power = radial_power_spectrum(pixels, np.ones(pixels.shape[:2], dtype=bool))
+    above = (frequencies >= 2.0 / min(pixels.shape[:2])) & np.isfinite(power)
+    if not above.any():
+        raise ValueError(f"weave period of a {pixels.shape[1]} x {pixels.shape[0]} image: too small to measure")
+    peak = int(np.flatnonzero(above)[np.argmax(power[above])])
+    if power[peak] <= SPECTRUM_FLOOR:  # no texture (a flat image's power is rounding error)
+        return 1.0 / float(frequencies[peak]), 0.0
+    prominence = float(power[peak]) / max(float(np.median(power[above])), SPECTRUM_FLOOR)
+    return 1.0 / float(frequencies[peak]), prominence
+
+
+def _optics(image: np.ndarray, exposure) -> np.ndarray:
+    """The image as the demo camera's lens and OLPF pass it at the shot's f-number (before the mosaic)."""
+    from swatchlab.demo.session import CAMERA
+
+    return CAMERA.lens.apply(image, exposure.f_number, CAMERA.sensor.pixel_pitch_m)
+
+
+def sensor_noise(image: np.ndarray, exposure) -> float:
+    """The demo camera's own noise per output pixel at the image's mean luminance, relative: the closed-form
+    variance of a photosite (`SensorModel.noise_variance_dn2`: shot, read, quantisation) over the 4 of an
+    output pixel, at the shot's exposure and ISO."""
+    from swatchlab.demo.session import CAMERA
+
+    electrons = float(np.mean(luminance(image))) * CAMERA.electrons_per_unit(exposure.exposure_s, exposure.f_number)
+    if not electrons > 0:
+        raise ValueError("sensor noise of a black image: its mean luminance is not > 0")
+    signal_dn = electrons / CAMERA.sensor.electrons_per_dn(exposure.iso)
+    return math.sqrt(CAMERA.sensor.noise_variance_dn2(electrons, exposure.iso) / OUTPUT_BINNING**2) / signal_dn
+
+
+def yarn_period_px(configuration, fabric: str, width_px: int) -> float:
+    """The fabric's yarn spacing in output pixels at the image's centre: the camera's footprint there (its
+    distance, field of view and `width_px` photosites; foreshortening along the view ignored)."""
+    from render_backend.geometry.fabric_presets import preset
+
+    camera = configuration.camera
+    distance = math.dist(camera.position, camera.target)
+    footprint = 2 * distance * math.tan(math.radians(camera.fov_deg) / 2) / width_px * OUTPUT_BINNING
+    return preset(fabric).weave.yarn_spacing_m / footprint
+
+
+def write_demo_captures(folder: str | Path, truth: TruthSettings | dict[str, TruthSettings], *,
+                        raw_size: tuple[int, int] | None = None, progress=print) -> dict:  # fmt: skip
+    """Render the demo session into `folder` (the manifest, the chart, the dark frame, every sample shot as the
+    mean of two independently seeded truth renders, through the demo's camera) and write `settings.json`
+    beside the DNGs: the truth settings, the camera model, and per photograph its render noise, weave period,
+    expected yarn period and render times (wall and CPU seconds). `truth`: one for every material, or one
+    per material (silk needs more samples than cotton). Returns what settings.json holds."""
+    from ingest.manifest import load_session
+    from swatchlab.demo import session
+
+    raw_size = raw_size or session.RAW_SIZE
+    folder = Path(folder)
+    session.write_manifest(folder)
+    shots = {shot.file: shot for shot in load_session(folder).shots}
+    started = time.perf_counter()
+    renders, seconds = [], [{}, {}]
+    per_material = {material: truth[material] if isinstance(truth, dict) else truth for material in session.MATERIALS}
+    for k, shift in enumerate((0, NOISE_SEED_OFFSET)):
+        seeded = {material: replace(chosen, seed=chosen.seed + shift) for material, chosen in per_material.items()}
+        renders.append(session.truth_images(folder, seeded, raw_size=raw_size, render_seconds=seconds[k]))
+        progress(f"truth renders {k + 1} of 2 (seeds + {shift}): {time.perf_counter() - started:.1f} s")
+    first, second = renders
+    images = {file: 0.5 * (first[file] + second[file]) for file in first}
+    session.write_captures(folder, images)
+    photos = {}
+    for file, material, split, _, exposure in session.SAMPLE_SHOTS:
+        period, prominence = weave_period_px(images[file])
+        through_optics = [_optics(image, exposure) for image in (first[file], second[file])]
+        photos[file] = {
+            "material": material,
+            "split": split,
+            "exposure": {"iso": exposure.iso, "exposure_s": exposure.exposure_s, "f_number": exposure.f_number},
+            "render_noise": relative_noise(first[file], second[file]),
+            "render_noise_median": median_relative_noise(first[file], second[file]),
+            "render_noise_through_optics": relative_noise(*through_optics),
+            "sensor_noise": sensor_noise(images[file], exposure),
+            "weave_period_px": period,
+            "weave_prominence": prominence,
+            "yarn_period_px": yarn_period_px(shots[file].configuration, material, raw_size[1]),
+            "render_seconds": [seconds[0][file], seconds[1][file]],
+        }
+    settings = {
+        "truth": {material: chosen.to_dict(material) for material, chosen in per_material.items()},
+        "renders_averaged": 2,
+        "noise_seed_offset": NOISE_SEED_OFFSET,
+        "raw_size": list(raw_size),
+        "output_binning": OUTPUT_BINNING,
+        "camera": session.CAMERA.to_dict(),
+        "focal_length_m": session.FOCAL_LENGTH_M,
+        "photos": photos,
+        "seconds": time.perf_counter() - started,
+    }
+    target = folder / "settings.json"
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(settings, indent=2) + "\n")
+    tmp.replace(target)
+    return settings

@@ -1,0 +1,66 @@
+"""The quality presets trade noise for time, not the answer: every preset's sample-region mean radiance is within
+3% of final quality's at equal samples per pixel (README, "Speed against accuracy: the measured dials").
+
+Each preset and final render at the same spp and the same two Monte Carlo seeds (common random numbers): where
+the presets differ only in path depth, their paths agree up to the shorter depth, so the ratio's noise (half the
+spread of the two seeds' ratios) is far below the 3% it is asked to resolve; the test checks that too. On the old
+presets (preview: a quarter of the fibers, four times as wide, x1.46; paths cut at depth 6, x0.90) the front-lit
+cotton case failed at 1.325 +- 0.011 times final's. The volume models' presets do not hold the bound yet (their
+voxel size and optical-depth cap, README), so they are not asserted here.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from configuration.sample_region import sample_region_mask
+from fit.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
+from render_backend.quality import QUALITIES
+from render_backend.render import render
+from render_backend.scene_cache import SceneCache
+from render_backend.settings import RenderSettings
+
+RESOLUTION = (32, 24)
+SPP = 32
+SEEDS = (0, 1)
+BOUND = 0.03
+# Front-lit (the benchmark's configuration) and lit from under the unbacked sample (seen through it: the
+# transmitted light takes the most bounces, so path depth shows there first).
+CONFIGURATIONS = {"front-lit": (60.0, 0.0, 30.0), "back-lit": (60.0, 90.0, -40.0)}
+
+
+def dials(quality):
+    """A preset's dials but its samples per pixel."""
+    return replace(quality, name="", spp=0)
+
+
+def region_means(configuration, model: str, material: str, quality, scenes: SceneCache) -> list[float]:
+    """The sample region's mean radiance of one render per seed, all at `SPP`."""
+    region = sample_region_mask(configuration, RESOLUTION)
+    means = []
+    for seed in SEEDS:
+        result = render(configuration, model, dict(KNOWN_PARAMETERS), RenderSettings(quality, spp=SPP, seed=seed),
+                        resolution=RESOLUTION, fabric=material, scenes=scenes)  # fmt: skip
+        means.append(float(result.image[region].astype(np.float64).mean()))
+    return means
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("lighting", CONFIGURATIONS)
+@pytest.mark.parametrize("material", ["cotton", "silk"])
+def test_every_preset_keeps_the_fiber_models_mean_radiance_within_3_percent_of_final(material, lighting):
+    configuration = apparatus_configuration(*CONFIGURATIONS[lighting])
+    scenes = SceneCache()
+    final = region_means(configuration, "fiber", material, QUALITIES["final"], scenes)
+    assert min(final) > 0
+    # Presets whose dials (all but spp) agree render the same image at equal spp: measured once.
+    measured = {dials(QUALITIES["final"]): final}
+    for name, quality in QUALITIES.items():
+        if dials(quality) not in measured:
+            measured[dials(quality)] = region_means(configuration, "fiber", material, quality, scenes)
+        ratios = [m / f for m, f in zip(measured[dials(quality)], final, strict=True)]
+        ratio, noise = float(np.mean(ratios)), abs(ratios[0] - ratios[1]) / 2
+        print(f"{material} {lighting} {name}: mean / final's {ratio:.4f} +- {noise:.4f}")
+        assert abs(ratio - 1) < BOUND, f"{name}: mean radiance {ratio:.3f} x final's (noise {noise:.4f})"
+        assert noise < BOUND / 3, f"{name}: the ratio's noise {noise:.4f} does not resolve a {BOUND:.0%} bound"
