@@ -126,7 +126,9 @@ def _render_locked(workspace: Workspace, session_name: str, model: str, settings
     for index, (row, fit_id, _, key) in enumerate(planned):
         existing = workspace.renders.for_job(key)
         newest = workspace.renders.newest(row.image_id, model, sizes[row.file])
-        if existing is not None and newest is not None and newest.id == existing.id:
+        # unchanged: this image's newest render at this size is this job's (identical jobs of other shots share
+        # the key, so the newest row of the key may be another shot's)
+        if existing is not None and newest is not None and newest.job_key == key:
             finish(_outcome(workspace, row, existing, "unchanged"))
         elif existing is not None:
             record = existing.as_record(shot_id=row.shot_id, image_id=row.image_id, fit_id=fit_id)
