@@ -3,6 +3,9 @@ VENV := .venv
 STAMP := $(VENV)/.installed
 
 .PHONY: demo test test-fast lint bench
+# The suite on every core (pytest-xdist): one worker per core, a test module (or the demo's modules) per worker;
+# tests/conftest.py says how they are grouped. `make test PARALLEL=` runs it in one process.
+PARALLEL := -n auto --dist loadgroup
 
 $(STAMP): pyproject.toml scripts/bootstrap.sh
 	./scripts/bootstrap.sh
@@ -13,11 +16,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/lint-imports --no-cache
-	$(VENV)/bin/python -m pytest
+	$(VENV)/bin/python -m pytest $(PARALLEL)
 
-# The inner loop: the tests not marked slow (under 4 minutes on 2 cores).
+# The inner loop: the tests not marked slow.
 test-fast: $(STAMP)
-	$(VENV)/bin/python -m pytest -m "not slow"
+	$(VENV)/bin/python -m pytest -m "not slow" $(PARALLEL)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -180,6 +180,20 @@ class Configuration:
     sample: SamplePlacement | None = None
     chart: ChartPlacement | None = None
 
+    def pixel_footprint_m(self, width: int) -> float:
+        """The width one pixel of an image `width` pixels wide sees at the sample's centre (the origin), across
+        the line of sight: distance x 2 tan(fov / 2) / width, the field of view horizontal. Along a tilted
+        sample's slope a pixel sees more (by 1 / cos of the tilt), so a yarn spans fewer pixels there; the yarn
+        scale takes the larger count (it averages the fibers away along both axes, and its spectrum band then
+        reaches down to either period)."""
+        distance = math.dist(self.camera.position, (0.0, 0.0, 0.0))
+        return distance * 2.0 * math.tan(math.radians(self.camera.fov_deg) / 2.0) / width
+
+    def yarn_period_px(self, width: int, spacing_m: float) -> float:
+        """One yarn period (`spacing_m`) in pixels of an image `width` pixels wide, at the sample's centre: the
+        scale of the fit's yarn-scale loss and of the comparison's yarn-scale metrics."""
+        return spacing_m / self.pixel_footprint_m(width)
+
     def to_dict(self) -> dict:
         data = asdict(self)
         if self.camera.intrinsics is None:

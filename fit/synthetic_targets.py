@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from configuration import Camera, Configuration, Light, SamplePlacement, Spectrum
-from fit.targets import FitTarget, yarn_period_px
+from fit.targets import FitTarget
 
 # Fiber parameters the recovery tests and the convergence benchmark render their targets with: each
 # parameter well away from the cotton preset the fits start from.
@@ -75,7 +75,7 @@ def synthetic_targets(
         settings = RenderSettings(quality, spp=spp, seed=seed + index, geometry_seed=geometry_seed)
         result = render(configuration, model, truth, settings, resolution=resolution, fabric=fabric, scenes=scenes)
         weight = sample_region_mask(configuration, resolution).astype(np.float64)
-        period = yarn_period_px(configuration, resolution[0], preset(fabric).weave.yarn_spacing_m)
+        period = configuration.yarn_period_px(resolution[0], preset(fabric).weave.yarn_spacing_m)
         targets.append(FitTarget(configuration, result.image.astype(np.float64), weight, name=f"config {angles}",
                                  yarn_period_px=period))  # fmt: skip
     return targets

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,11 +59,3 @@ class FitTarget:
         scale = self.yarn_period_px if kind == "yarn-scale" else None
         return TargetLoss.of(self.image, self.weight, scale, name=self.name)
 
-
-def yarn_period_px(configuration: Configuration, width: int, spacing_m: float) -> float:
-    """One yarn period in pixels of an image `width` pixels wide: `spacing_m` over the pixel footprint at the
-    sample's centre (distance x 2 tan(fov / 2) / width; the comparison's `yarn_scale_px`, which the fit, a stage
-    below it, cannot import)."""
-    camera = configuration.camera
-    footprint = math.dist(camera.position, (0.0, 0.0, 0.0)) * 2.0 * math.tan(math.radians(camera.fov_deg) / 2.0)
-    return spacing_m / (footprint / width)

@@ -6,7 +6,8 @@ Two of them, for two jobs:
   known: digital number = black_c + gain * exposure_factor * scene_c, exposure_factor
   = (ISO / 100) * t / N^2, plus optional shot and read noise;
 - `CameraModel.capture`, a camera a lab would recognise (the demo's): the lens
-  (diffraction at the shot's f-number, approximated by a Gaussian of the Airy
+  (its falloff toward the corners, optional: cos^4 natural vignetting;
+  diffraction at the shot's f-number, approximated by a Gaussian of the Airy
   core's width at a mid wavelength, and a small defocus disk), the 4-spot
   birefringent optical low-pass filter, the Bayer mosaic, photon shot noise and
   read noise in electrons at the shot's ISO (a full well and a base ISO: the
@@ -15,8 +16,10 @@ Two of them, for two jobs:
 
 The optics filter the image as the symmetric (mirror) extension of it: a
 multiplication of its DCT-II by the optics' modulation transfer function, so
-they keep its total flux exactly and attenuate each frequency by the closed-form
-MTF. Pure numpy/scipy.
+they keep its total flux exactly (the vignetting aside, which takes light off
+toward the corners) and attenuate each frequency by the closed-form MTF. Pure
+numpy/scipy; `distort_linear_image` (a calibrated lens's distortion put into a
+pinhole image: what ingest's undistortion takes out) uses OpenCV.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from configuration import CameraIntrinsics
 from ingest.dng_writer import cfa_channel_map
 
 
@@ -164,7 +168,8 @@ class SensorModel:
 
 @dataclass(frozen=True)
 class LensModel:
-    """The lens and the filter stack in front of the sensor: diffraction at the shot's f-number (a Gaussian
+    """The lens and the filter stack in front of the sensor: its natural vignetting (`corner_falloff`, the
+    share of the light lost at the frame's corners; 0: none), diffraction at the shot's f-number (a Gaussian
     of the Airy core's width at `wavelength_m`), a defocus disk of `defocus_px` photosites across, and the
     4-spot birefringent optical low-pass filter splitting each point into four spots `olpf_split_px` apart
     along each axis (0: no filter)."""
@@ -172,12 +177,26 @@ class LensModel:
     wavelength_m: float = MID_WAVELENGTH_M
     defocus_px: float = 0.5
     olpf_split_px: float = 1.0
+    corner_falloff: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("wavelength_m", "defocus_px", "olpf_split_px"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"lens {name} {value}: expected a finite number >= 0")
+        if not (math.isfinite(self.corner_falloff) and 0 <= self.corner_falloff < 1):
+            raise ValueError(f"lens corner_falloff {self.corner_falloff}: expected a share of the light in [0, 1)")
+
+    def relative_illumination(self, height: int, width: int) -> np.ndarray:
+        """The vignetting's gain per photosite (H x W, 1 at the frame's centre, 1 - `corner_falloff` at its
+        corners): the cos^4 law of natural vignetting, cos^4(theta) = 1 / (1 + tan^2 theta)^2, for a lens whose
+        frame corners lie at tan^2 theta_c = (1 - corner_falloff)^(-1/2) - 1 off its axis (0.118 for a 20 %
+        falloff: theta_c = 19 degrees), tan theta growing with the distance from the frame's centre."""
+        corner_tan2 = (1.0 - self.corner_falloff) ** -0.5 - 1.0
+        y = (np.arange(height) - (height - 1) / 2) / (height / 2)
+        x = (np.arange(width) - (width - 1) / 2) / (width / 2)
+        radius2 = (y[:, None] ** 2 * height**2 + x[None, :] ** 2 * width**2) / (height**2 + width**2)
+        return 1.0 / (1.0 + corner_tan2 * radius2) ** 2
 
     def diffraction_sigma_px(self, f_number: float, pixel_pitch_m: float) -> float:
         """The Gaussian standard deviation of the Airy core at `f_number`, in photosites."""
@@ -201,13 +220,17 @@ class LensModel:
         return lens * disk * olpf
 
     def apply(self, image: np.ndarray, f_number: float, pixel_pitch_m: float) -> np.ndarray:
-        """`image` (H x W or H x W x C, one pixel a photosite) through the optics: each channel's DCT-II times
-        the MTF at its frequencies (k / 2N cycles per photosite), which filters the image's mirror extension
-        and so keeps its total flux exactly."""
+        """`image` (H x W or H x W x C, one pixel a photosite) through the optics: the vignetting's gain
+        (`relative_illumination`, when there is a falloff), then each channel's DCT-II times the MTF at its
+        frequencies (k / 2N cycles per photosite), which filters the image's mirror extension and so keeps
+        its total flux exactly."""
         from scipy.fft import dctn, idctn
 
         image = np.asarray(image, dtype=np.float64)
         height, width = image.shape[:2]
+        if self.corner_falloff:
+            gain = self.relative_illumination(height, width)
+            image = image * (gain[..., None] if image.ndim == 3 else gain)
         fy, fx = np.meshgrid(np.arange(height) / (2.0 * height), np.arange(width) / (2.0 * width), indexing="ij")
         transfer = self.mtf(fx, fy, f_number, pixel_pitch_m)
         if image.ndim == 3:
@@ -262,3 +285,36 @@ class CameraModel:
         from dataclasses import asdict
 
         return asdict(self)
+
+
+def lens_distortion_maps(intrinsics: CameraIntrinsics, resolution: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """For each pixel of the photograph a lens takes (`resolution`: width, height), where it lies in the
+    undistorted pinhole image (two H x W float32 maps, OpenCV's pixel convention): the inverse of
+    `ingest.undistortion.undistortion_maps`, by `cv2.undistortPoints` (iterated to 1e-6 of a normalised
+    coordinate, far below a pixel's 1 / fx)."""
+    import cv2
+
+    width, height = resolution
+    rows, cols = np.mgrid[0:height, 0:width].astype(np.float64)
+    points = np.stack([cols.ravel(), rows.ravel()], axis=1).reshape(-1, 1, 2)
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-9)
+    pinhole = cv2.undistortPoints(points, intrinsics.lens_matrix(resolution), intrinsics.distortion, R=None,
+                                  P=intrinsics.undistorted_matrix(resolution), criteria=criteria)  # fmt: skip
+    pinhole = pinhole.reshape(height, width, 2).astype(np.float32)
+    return pinhole[..., 0], pinhole[..., 1]
+
+
+def distort_linear_image(image: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
+    """A pinhole image (H x W x C, linear, rendered through `intrinsics.undistorted_matrix`) as the lens
+    images it: each photosite takes the pinhole image at `lens_distortion_maps`'s point, linearly
+    interpolated (a convex combination: the image stays linear). What the lens sees beyond the pinhole
+    image's edge (a barrel lens's corners reach past it) repeats the edge's pixels; ingest's undistortion
+    never reads those back. Unresampled when the lens has no distortion and square pixels."""
+    import cv2
+
+    image = np.asarray(image, dtype=np.float32)
+    if not intrinsics.is_distorted:
+        return image
+    height, width = image.shape[:2]
+    map_x, map_y = lens_distortion_maps(intrinsics, (width, height))
+    return cv2.remap(np.ascontiguousarray(image), map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)

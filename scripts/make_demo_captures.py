@@ -3,8 +3,9 @@
     .venv/bin/python scripts/make_demo_captures.py OUT_DIR [--spp N] [--spp-for MATERIAL=N] [--sampler NAME]
                                                    [--depth N] [--seed N] [--raw-size WxH]
 
-Writes OUT_DIR/session.toml, the chart, the dark frame and every sample shot (each the mean of two truth renders
-with independent seeds), and OUT_DIR/settings.json: the truth settings (spp, sampler, depth, seeds, the sample's
+Writes OUT_DIR/session.toml, the chart, the dark frame, the flat fields, every sample shot (each the mean of two
+truth renders with independent seeds, through the demo's lens) and the bracket's other exposures (the same
+renders at other shutter times), and OUT_DIR/settings.json: the truth settings (spp, sampler, depth, seeds, the sample's
 offset), the camera model, and per photograph its measured render noise per output pixel, its weave period and
 its render times (`swatchlab.demo.captures`). Prints one line per photograph. At the demo's 320 x 240 photosites
 a shot takes minutes to hours on 2 cores (`benchmarks/truth_noise.py` says how long for 5 % noise): run it on

@@ -597,11 +597,12 @@ def cmd_serve(args) -> int:
 class DemoSettings:
     """The demo's settings of each stage: the command line's ingest and render options, a 32 spp
     calibration with its report (`--report`, else in the workspace's reports/), a small fit of
-    `fit_material` (None: no fit), a plain comparison."""
+    `fit_material` (None: no fit) with each of `fit_models` (the models it renders), a plain comparison."""
 
     ingest: IngestSettings
     calibrate: CalibrateSettings
     fit_material: str | None
+    fit_models: tuple[str, ...]
     fit: FitSettings
     render: RenderSettings
     compare: CompareSettings
@@ -612,6 +613,7 @@ class DemoSettings:
             ingest=_ingest_settings(args),
             calibrate=CalibrateSettings(spp=32, report=args.report),
             fit_material=None if args.fit_material == "none" else args.fit_material,
+            fit_models=MODEL_NAMES if args.model == "all" else (args.model,),
             fit=FitSettings(iterations=args.fit_iterations, spp=8, max_width=48, quality=args.quality, seed=args.seed),
             render=_render_settings(args),
             compare=CompareSettings(),
@@ -636,8 +638,9 @@ def cmd_demo(args) -> int:
         photographs = (f"the shipped sample photographs ({SHIPPED_CAPTURES})" if shipped else
                        f"the truth model's sample photographs at {args.truth_spp or TRUTH_SPP} spp"
                        " (about 2 min at 32 spp on 2 cores)")  # fmt: skip
-        print(f"[demo] writing the demo session into {workspace.root / 'demo'}: a chart, a dark frame and"
-              f" {photographs}", file=where, flush=True)  # fmt: skip
+        print(f"[demo] writing the demo session into {workspace.root / 'demo'}: a chart, a dark frame, flat"
+              f" fields, a bracketed silk shot, a lens with vignetting and distortion, and {photographs}", file=where,
+              flush=True)  # fmt: skip
         session_dir = write_demo_session(workspace.root / "demo", truth_spp=args.truth_spp)
         print(f"[demo] session written to {session_dir} ({time.perf_counter() - started:.1f} s)", file=where)
         started = time.perf_counter()
@@ -653,9 +656,10 @@ def cmd_demo(args) -> int:
             print(f"[demo] calibrate: {time.perf_counter() - started:.1f} s", file=where)
         if status == EXIT_OK and demo.fit_material is not None:
             started = time.perf_counter()
-            status, stages["fit"] = _fit_stage(workspace, session, demo.fit_material, demo.fit, False, args.json)
-            print(f"[demo] fit {demo.fit_material} ({demo.fit.iterations} steps): {time.perf_counter() - started:.1f} s",
-                  file=where)  # fmt: skip
+            status, stages["fit"] = _fit_stage(workspace, session, demo.fit_material, demo.fit, False, args.json,
+                                               models=demo.fit_models)  # fmt: skip
+            print(f"[demo] fit {demo.fit_material} ({', '.join(demo.fit_models)}; {demo.fit.iterations} steps each):"
+                  f" {time.perf_counter() - started:.1f} s", file=where)  # fmt: skip
         if status == EXIT_OK:
             started = time.perf_counter()
             status, stages["render"] = _render_stage(workspace, session, args.model, demo.render, run_on, args.json)
@@ -886,7 +890,8 @@ def _add_demo(commands, common: list) -> None:
                       help="render the truth model's sample photographs at this many samples per pixel (default:"
                            f" the shipped captures when swatchlab/demo/shipped holds them, else {TRUTH_SPP})")  # fmt: skip
     demo.add_argument("--fit-material", choices=("cotton", "silk", "none"), default="cotton",
-                      help="the material the demo fits before rendering (default cotton; none: no fit)")  # fmt: skip
+                      help="the material the demo fits before rendering, with each model it renders (--model;"
+                           " default cotton; none: no fit)")  # fmt: skip
     demo.add_argument("--fit-iterations", type=_positive_int, default=20, help="the demo fit's steps (default 20)")
     demo.add_argument("--host", default="127.0.0.1",
                       help="the gallery's address (default 127.0.0.1: this machine only)")  # fmt: skip

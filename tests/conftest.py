@@ -16,6 +16,10 @@ from ingest.synthetic_capture import exposure_factor, mosaic_from_linear
 REFERENCE = DngExposure(iso=100, exposure_s=0.01, f_number=8.0)
 BLACK = (500, 510, 520, 530)
 WHITE = 16000
+# The test sessions' camera: 1.5 cm of the 5 cm sample, 0.42 m away. A scene holds only the fibers the camera sees;
+# at 20 degrees (the whole sample) silk's preview scene held 14 million curve points and took minutes to build and
+# render, at 2 degrees 1.5 million.
+FOV_DEG = 2.0
 
 
 def toml_value(value) -> str:
@@ -67,7 +71,7 @@ def base_manifest(**overrides) -> dict:
             "f_number": REFERENCE.f_number,
         },
         "apparatus": {"sample_size_m": [0.05, 0.05]},
-        "camera": {"position": [0.0, -0.3, 0.3], "target": [0.0, 0.0, 0.0], "up": [0.0, 0.0, 1.0], "fov_deg": 20.0},
+        "camera": {"position": [0.0, -0.3, 0.3], "target": [0.0, 0.0, 0.0], "up": [0.0, 0.0, 1.0], "fov_deg": FOV_DEG},
         "light": {"position": [0.2, 0.0, 0.4], "spectrum": "D65"},
         "materials": {"silk": {"preset": "silk"}},
         "shots": [],
@@ -137,10 +141,11 @@ def workspace_dir(tmp_path) -> Path:
     return tmp_path / "workspace"
 
 
-def run_cli(*args: str, env: dict | None = None, cwd: Path | None = None) -> subprocess.CompletedProcess:
+def run_cli(*args: str, env: dict | None = None, cwd: Path | None = None,
+            timeout: float = 300) -> subprocess.CompletedProcess:  # fmt: skip
     """Run `python -m swatchlab ARGS` as a real subprocess, as a user would."""
     return subprocess.run(
-        [sys.executable, "-m", "swatchlab", *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=300
+        [sys.executable, "-m", "swatchlab", *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=timeout
     )
 
 
@@ -166,8 +171,9 @@ def ingested_cotton_session(parent: Path, lights: list) -> Path:
 def demo_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     """`swatchlab demo --json --no-serve` run once for the whole suite: (its workspace, the process)."""
     workspace = tmp_path_factory.mktemp("demo") / "ws"
+    # The whole demo, its three fits of 20 steps included (about 4 minutes idle; beside the other worker, more)
     result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--truth-spp", str(DEMO_TRUTH_SPP),
-                     "--json", "--no-serve")  # fmt: skip
+                     "--json", "--no-serve", timeout=900)  # fmt: skip
     return workspace, result
 
 
@@ -177,3 +183,33 @@ def demo_workspace(demo_run) -> Path:
     workspace, result = demo_run
     assert result.returncode == 0, result.stderr
     return workspace
+
+
+# -- running on several cores -------------------------------------------------------------------------------------
+# `make test` runs the suite under pytest-xdist (`-n auto --dist loadgroup`). Each module is one group, so its
+# module-scoped fixtures are built once, on one worker; the modules that share the suite's one demo run
+# (`demo_run`, a session fixture) are one group, so the demo runs once. The longest groups go first (measured:
+# `pytest --durations`, 17 Dec), then the other modules with slow tests, most first, so the last minutes are not
+# one worker's long module while the other idles.
+_LONGEST_FIRST = ("demo", "tests/test_fitting.py", "tests/test_fit_command.py", "tests/test_render_executors.py",
+                  "tests/test_crash_safety.py", "tests/test_calibrate.py", "tests/test_render.py",
+                  "tests/test_compare_command.py")  # fmt: skip
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    modules: dict[str, list] = {}
+    for item in items:
+        modules.setdefault(item.nodeid.split("::")[0], []).append(item)
+    demo = {name for name, members in modules.items() if any("demo_run" in item.fixturenames for item in members)}
+    for name, members in modules.items():
+        for item in members:
+            item.add_marker(pytest.mark.xdist_group("demo" if name in demo else name))
+
+    def weight(name: str) -> tuple[int, int, str]:
+        group = "demo" if name in demo else name
+        members = modules[name] if name not in demo else [i for n in demo for i in modules[n]]
+        rank = _LONGEST_FIRST.index(group) if group in _LONGEST_FIRST else len(_LONGEST_FIRST)
+        return (rank, -sum(1 for item in members if item.get_closest_marker("slow")), group)
+
+    items[:] = [item for name in sorted(modules, key=weight) for item in modules[name]]

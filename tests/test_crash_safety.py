@@ -4,6 +4,7 @@ import contextlib
 import json
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -59,6 +60,19 @@ def _catalogued_images(workspace) -> int:
         return ws.database.execute("SELECT COUNT(*) FROM images").fetchone()[0]
 
 
+def _wait_for_an_image(process: subprocess.Popen, workspace, timeout_s: float = 120.0) -> None:
+    """Until the ingest has catalogued its first image (or has ended)."""
+    deadline = time.monotonic() + timeout_s
+    catalogue = workspace / "catalog.sqlite"
+    while process.poll() is None and time.monotonic() < deadline:
+        with contextlib.suppress(sqlite3.Error):  # read-only, beside the writer; no table yet while it is created
+            if catalogue.exists():
+                with contextlib.closing(sqlite3.connect(f"file:{catalogue}?mode=ro", uri=True, timeout=1)) as db:
+                    if db.execute("SELECT COUNT(*) FROM images").fetchone()[0] > 0:
+                        return
+        time.sleep(0.02)
+
+
 def _complete(session, workspace, jobs: int = 1) -> dict:
     process = _start(session, workspace, jobs)
     out, _ = process.communicate(timeout=300)
@@ -78,9 +92,13 @@ def test_sigkill_at_random_moments_then_rerun(crash_session, tmp_path):
         workspace = tmp_path / f"ws{attempt}"
         jobs = 1 + attempt % 2
         # One or two kills in a row, each at a random moment of a run, then a run to completion.
-        for _ in range(1 + attempt % 3 // 2):
+        for kill in range(1 + attempt % 3 // 2):
             process = _start(crash_session, workspace, jobs)
-            time.sleep(rng.uniform(0.0, full_run_s))
+            if (attempt + kill) % 2:  # at any moment of the run, start-up included
+                time.sleep(rng.uniform(0.0, full_run_s))
+            else:  # in the middle of the work, whatever the machine's load: after the first image is catalogued
+                _wait_for_an_image(process, workspace)
+                time.sleep(rng.uniform(0.0, 0.5 * full_run_s))
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(process.pid, signal.SIGKILL)
             process.wait()

@@ -133,11 +133,7 @@ def test_the_capture_generator_writes_the_session_its_settings_and_measurements(
     settings = write_demo_captures(tmp_path, truth, raw_size=(24, 32), progress=lambda _: None)
     on_disk = json.loads((tmp_path / "settings.json").read_text())
     assert on_disk == json.loads(json.dumps(settings))
-    assert {path.name for path in tmp_path.iterdir() if path.suffix == ".dng"} == {
-        "chart.dng",
-        "dark_100_60.dng",
-        *(file for file, *_ in demo_session.SAMPLE_SHOTS),
-    }
+    assert {path.name for path in tmp_path.iterdir() if path.suffix == ".dng"} == set(demo_session.capture_files())
     assert on_disk["truth"]["cotton"]["spp"] == 1 and on_disk["truth"]["silk"]["sampler"] == "ldsampler"
     assert on_disk["truth"]["cotton"]["geometry_seed"] == TRUTH_GEOMETRY_SEED
     assert on_disk["truth"]["cotton"]["offset_m"] != on_disk["truth"]["silk"]["offset_m"]  # per yarn spacing
@@ -191,19 +187,20 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     assert report_png.is_file() and report_png.parent == (workspace / "reports").absolute()
     assert calibration["objective"] == "ciede2000" and calibration["constraint_warning"] is None
     assert "[demo] calibrate:" in result.stderr
-    (fitted,) = stages["fit"]["fits"]  # the demo fits the fiber model (`_fit_stage`'s default models)
-    assert "[demo] fit cotton (20 steps):" in result.stderr
-    assert stages["fit"]["material"] == "cotton" and fitted["model"] == "fiber"
-    assert fitted["iterations"] == 20 and fitted["parameters"] != fitted["initial"]
-    renders = stages["render"]["renders"]
     from render_backend.models.registry import MODELS
+
+    fits = {fitted["model"]: fitted for fitted in stages["fit"]["fits"]}  # every model it renders (--model all)
+    assert f"[demo] fit cotton ({', '.join(MODELS)}; 20 steps each):" in result.stderr
+    assert stages["fit"]["material"] == "cotton" and list(fits) == list(MODELS)
+    assert all(f["iterations"] == 20 and f["parameters"] != f["initial"] for f in fits.values())
+    renders = stages["render"]["renders"]
 
     assert len(renders) == 6 * len(MODELS) and {r["material"] for r in renders} == {"silk", "cotton"}
     assert {r["model"] for r in renders} == set(MODELS)
     assert all(r["spp"] == 16 and r["fibers_kept"] > 0 for r in renders)
-    # each model renders with its own latest fit: the fiber model cotton with the demo's, the others with the preset's
-    assert {r["fit_id"] for r in renders if r["material"] == "cotton" and r["model"] == "fiber"} == {fitted["fit_id"]}
-    assert {r["fit_id"] for r in renders if r["material"] == "cotton" and r["model"] != "fiber"} == {None}
+    # each model renders cotton with its own fit; silk, not fitted, with the preset's parameters
+    for model, fitted in fits.items():
+        assert {r["fit_id"] for r in renders if r["material"] == "cotton" and r["model"] == model} == {fitted["fit_id"]}
     assert {r["fit_id"] for r in renders if r["material"] == "silk"} == {None}
     assert "[demo] compare:" in result.stderr
     comparisons = stages["compare"]["comparisons"]
@@ -221,7 +218,7 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
             "SELECT r.width, r.height, i.width, i.height, r.object_sha256 FROM renders r"
             " JOIN images i ON r.image_id = i.id"
         ).fetchall()
-        assert len(rows) == 6 * len(MODELS) + 3  # and the fit's evaluation render of each cotton shot
+        assert len(rows) == 6 * len(MODELS) + 3 * len(MODELS)  # and each fit's evaluation render of each cotton shot
         for render_w, render_h, image_w, image_h, sha in rows:
             assert (render_w, render_h) == (image_w, image_h)  # the photograph's own pixel grid
             image = ws.objects.get(sha)["RGB"]
@@ -259,3 +256,19 @@ def test_high_spp_truth_renders_go_in_passes_that_add_up(spp):
     passes = spp_passes(spp)
     assert sum(passes) == spp and max(passes) <= MAX_SPP_PER_PASS and max(passes) - min(passes) <= 1
     assert len(passes) == math.ceil(spp / MAX_SPP_PER_PASS)
+
+
+@pytest.mark.slow
+def test_the_shipped_captures_are_this_codes_session_and_ingest(tmp_path):
+    """`make demo` copies swatchlab/demo/shipped (scripts/make_demo_captures.py's): they must be the session this
+    code writes (the copy refuses another manifest), carry their measured noise and weave period, and ingest."""
+    shipped = demo_session.SHIPPED_CAPTURES
+    assert (shipped / "settings.json").is_file(), f"{shipped}: no shipped captures; write them with the script"
+    folder = demo_session.copy_shipped_captures(shipped, tmp_path / "demo")
+    settings = json.loads((folder / "settings.json").read_text())
+    assert set(settings["photos"]) == {file for file, *_ in demo_session.SAMPLE_SHOTS}
+    for photo in settings["photos"].values():
+        assert 0 < photo["render_noise"] < 1 and photo["weave_period_px"] > 0
+    result = run_cli("ingest", str(folder), "--workspace", str(tmp_path / "ws"), "--demosaic", "half", "--json")
+    assert result.returncode == 0, result.stderr
+    assert {shot["status"] for shot in json.loads(result.stdout)["shots"]} == {"ingested"}

@@ -124,6 +124,31 @@ def iterations_to_converge(result, truth, tolerance: float) -> int:
     return next((k for k, error in enumerate(errors) if error < tolerance), len(errors) + 1000)
 
 
+class _Stopped(Exception):
+    """A fit stopped at step `iteration`: it converged there, or it can no longer converge before `limit`."""
+
+    def __init__(self, iteration: int, converged: bool) -> None:
+        self.iteration, self.converged = iteration, converged
+
+
+def first_converged_step(targets, settings: FitSettings, truth, tolerance: float, *, limit: int | None = None) -> int:
+    """`iterations_to_converge` of `fit(targets, ...)`, stopping the fit at the first converged step (the steps
+    before it are the whole fit's: the optimiser's schedule is the full fit's) or, with `limit`, once step
+    `limit` has not converged (then `limit` + 1000: "not before `limit`")."""
+
+    def check(step) -> None:
+        if parameter_error(step.parameters, truth).max() < tolerance:
+            raise _Stopped(step.iteration, converged=True)
+        if limit is not None and step.iteration >= limit:
+            raise _Stopped(step.iteration, converged=False)
+
+    try:
+        result = fit(targets, "cotton", START, settings, on_step=check)
+    except _Stopped as stopped:
+        return stopped.iteration if stopped.converged else limit + 1000
+    return iterations_to_converge(result, truth, tolerance)
+
+
 @pytest.mark.slow
 def test_rescaled_parameters_converge_in_fewer_iterations_than_raw_ones():
     """Each parameterisation at its best single learning rate of a small sweep (the claim of Khungurn et al. 2015, supplementary Section 3)."""
@@ -136,12 +161,14 @@ def test_rescaled_parameters_converge_in_fewer_iterations_than_raw_ones():
     targets = synthetic_targets(truth, "cotton", apparatus=apparatus, resolution=(20, 15), spp=512, quality=SKETCH)
     sweeps = {"rescaled": (0.03, 0.1, 0.3), "raw": (0.03, 0.3, 3.0)}  # a decade apart; raw in value units
     best = {}
-    for kind, rates in sweeps.items():
+    for kind, rates in sweeps.items():  # rescaled first: a raw fit that has not converged by then stops there
         for rate in rates:
             settings = FitSettings(iterations=30, learning_rate=rate, parameterisation=kind, spp=8, loss="pixel",
                                    quality=SKETCH)
-            steps = iterations_to_converge(fit(targets, "cotton", START, settings), truth, tolerance=0.15)
-            print(f"{kind:8s} lr {rate:<5g}: converged after {steps if steps < 1000 else 'never'} steps")
+            limit = best["rescaled"] if kind == "raw" and best["rescaled"] < 30 else None
+            steps = first_converged_step(targets, settings, truth, tolerance=0.15, limit=limit)
+            print(f"{kind:8s} lr {rate:<5g}: converged after "
+                  f"{steps if steps < 1000 else f'more than {limit}' if limit is not None else 'never'} steps")
             best[kind] = min(best.get(kind, 10**9), steps)
     print(f"best: rescaled {best['rescaled']}, raw {best['raw']} steps")
     assert best["rescaled"] < 30

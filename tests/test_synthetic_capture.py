@@ -202,3 +202,26 @@ def test_bad_scenes_are_refused():
     scene[1, 1, 1] = np.nan
     with pytest.raises(ValueError, match="finite"):
         camera.capture(scene, iso=100, exposure_s=0.01, f_number=8.0, rng=rng)
+
+
+def test_vignetting_is_the_cos4_law_of_the_field_angle_and_off_by_default():
+    """`corner_falloff`: natural vignetting, cos^4 of the field angle, 1 on the axis and 1 - falloff at the
+    frame's corners (tan^2 theta_c = (1 - falloff)^(-1/2) - 1); applied before the MTF, so the optics keep the
+    flux the falloff leaves. LensModel() has none: every other camera is as it was."""
+    height, width = 24, 38
+    lens = LensModel(corner_falloff=0.2)
+    gain = lens.relative_illumination(height, width)
+    rows, cols = np.mgrid[0:height, 0:width]
+    radius = np.hypot(cols + 0.5 - width / 2, rows + 0.5 - height / 2) / math.hypot(width / 2, height / 2)
+    corner_tan = math.sqrt(0.8**-0.5 - 1)
+    np.testing.assert_allclose(gain, np.cos(np.arctan(radius * corner_tan)) ** 4, rtol=1e-12)
+    assert math.cos(math.atan(corner_tan)) ** 4 == pytest.approx(0.8, rel=1e-12)  # at the corner itself
+    assert 0.8 < gain.min() < 0.82 and 0.999 < gain.max() < 1.0
+    image = np.random.default_rng(2).gamma(2.0, size=(height, width, 3))
+    np.testing.assert_allclose(lens.apply(image, 8.0, PITCH).sum(axis=(0, 1)),
+                               (image * gain[..., None]).sum(axis=(0, 1)), rtol=1e-12)  # fmt: skip
+    assert LensModel().corner_falloff == 0.0
+    np.testing.assert_array_equal(LensModel().relative_illumination(height, width), np.ones((height, width)))
+    for falloff in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="corner_falloff"):
+            LensModel(corner_falloff=falloff)

@@ -203,8 +203,6 @@ def test_the_stage_derives_the_yarn_scale_from_the_weave_and_the_camera():
     from swatchlab.sessions.comparison import (
         FALLBACK_YARN_SPACING_M,
         _material_presets,
-        pixel_footprint_m,
-        yarn_scale_px,
         yarn_spacing_m,
     )
 
@@ -213,8 +211,8 @@ def test_the_stage_derives_the_yarn_scale_from_the_weave_and_the_camera():
     # 0.5 m from the sample's centre, 2 tan(5 deg) of it across 100 pixels: 0.875 mm a pixel.
     camera = Camera((0.0, -0.3, 0.4), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 10.0)
     configuration = Configuration(camera, Light((0.0, 0.0, 1.0), Spectrum("d65"), 1.0), SamplePlacement((0.05, 0.05)))
-    assert pixel_footprint_m(configuration, 100) == pytest.approx(0.5 * 2 * math.tan(math.radians(5)) / 100)
-    assert yarn_scale_px(configuration, 1000, 0.3e-3) == pytest.approx(0.3e-3 / 8.7489e-5, rel=1e-4)
+    assert configuration.pixel_footprint_m(100) == pytest.approx(0.5 * 2 * math.tan(math.radians(5)) / 100)
+    assert configuration.yarn_period_px(1000, 0.3e-3) == pytest.approx(0.3e-3 / 8.7489e-5, rel=1e-4)
     manifest = '[materials.a]\npreset = "silk"\n[materials.b]\ngeometry = "b.txt"\n'
     assert _material_presets(manifest) == {"a": "silk", "b": None}
 
@@ -254,11 +252,11 @@ def test_the_truth_on_another_placement_of_its_fibers_beats_a_wrong_model():
     from fit.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
     from render_backend.render import render
     from render_backend.settings import RenderSettings
-    from swatchlab.sessions.comparison import yarn_scale_px, yarn_spacing_m
+    from swatchlab.sessions.comparison import yarn_spacing_m
 
     resolution = (96, 72)
     configuration = apparatus_configuration(60, 90, 20, fov_deg=3.0)
-    scale = yarn_scale_px(configuration, resolution[0], yarn_spacing_m("cotton"))
+    scale = configuration.yarn_period_px(resolution[0], yarn_spacing_m("cotton"))
     assert 6 < scale < 8  # 0.3 mm yarns, 44 um pixels
     usable = sample_region_mask(configuration, resolution)
     truth, wrong = dict(KNOWN_PARAMETERS), wrong_model(KNOWN_PARAMETERS)

@@ -225,7 +225,26 @@ def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
         "metric_info": METRIC_INFO, "auto_ev": auto_exposure_ev(rgb_of(workspace.objects.get(photo))),
         "exposure": {"iso": image.iso, "exposure_s": image.exposure_s, "f_number": image.f_number,
                      "scale": image.scale, "clipped_fraction": image.clipped_fraction},
+        "processing": processing(image.recipe),
     }  # fmt: skip
+
+
+def processing(recipe: dict) -> dict:
+    """What ingest did to a photograph beyond decoding it, from its image's recipe (`ingest.pipeline`): the dark
+    frame subtracted (or none), the flat field it was divided by, the other exposures of its bracket merged
+    into it (file and shutter time, each), and the lens intrinsics it was undistorted through (None for each
+    step not taken)."""
+    flat = recipe.get("flat") or None
+    lens = recipe.get("undistortion") or None
+    lens_keys = ("fx", "cx", "cy", "width_px", "height_px", "k1", "k2", "p1", "p2", "k3")
+    bracket = [{"file": member.get("file"), "exposure_s": (member.get("exposure") or {}).get("exposure_s")}
+               for member in recipe.get("bracket") or []]  # fmt: skip
+    return {
+        "dark": recipe.get("dark_raw_sha256") is not None,
+        "flat": flat.get("file") if isinstance(flat, dict) else None,
+        "bracket": bracket,
+        "undistortion": {key: lens.get(key) for key in lens_keys} if isinstance(lens, dict) else None,
+    }
 
 
 # -- the calibration page -------------------------------------------------------------------------
@@ -319,9 +338,29 @@ def _overlay(report: dict, width: int, height: int) -> dict | None:
     return {"width": size[0], "height": size[1], "polygons": polygons}
 
 
+def _geometry_check(report: dict) -> dict | None:
+    """The chart's geometry check as the page shows it (`report["geometry"]`, `calib.geometry_check`): RMS and
+    max reprojection error in pixels, the threshold and the warning the check stored (set above the threshold),
+    and per measured patch its measured and projected centres (pixel corners at integers, as the overlay's
+    frame); `measured` False with the reason when the check could not be made; None for a calibration made
+    before the check."""
+    geometry = report.get("geometry")
+    if not isinstance(geometry, dict):
+        return None
+    if not isinstance(geometry.get("rms_px"), int | float):
+        return {"measured": False, "error": geometry.get("error") or "not measured", "warning": None, "marks": []}
+    marks = [{"index": p["index"], "name": p.get("name", str(p["index"])), "error_px": p["error_px"],
+              "measured": p["detected_px"], "projected": p["projected_px"]}
+             for p in geometry.get("patches", []) if p.get("error_px") is not None]  # fmt: skip
+    return {"measured": True, "rms_px": geometry["rms_px"], "max_px": geometry["max_px"],
+            "threshold_px": geometry.get("threshold_px"), "patches_used": geometry.get("patches_used", len(marks)),
+            "warning": geometry.get("warning"), "marks": marks}  # fmt: skip
+
+
 def calibration(workspace: Workspace, session: str) -> dict:
     """The session's newest calibration: its stored report, and what the page shows of it (the swatches with
-    the worst marked, the quads' overlay, the detection in words, whether the report PNG can be served)."""
+    the worst marked, the quads' overlay, the geometry check, the detection in words, whether the report PNG
+    can be served)."""
     stored = calibration_record(workspace, session)
     image = workspace.images.get(stored.image_id)
     report = stored.report
@@ -329,6 +368,7 @@ def calibration(workspace: Workspace, session: str) -> dict:
         "session": session, "id": stored.id, "created_at": stored.created_at, "chart_image": image.object_sha256,
         "chart_width": image.width, "chart_height": image.height, "spp": stored.spp, **report,
         "swatches": _swatches(report), "overlay": _overlay(report, image.width, image.height),
+        "geometry_check": _geometry_check(report),
         "detection_label": _DETECTIONS.get(report.get("detection"), report.get("detection")),
         "report_available": calibration_report_file(workspace, report) is not None,
     }  # fmt: skip

@@ -17,7 +17,7 @@ import json
 import math
 import os
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -101,21 +101,19 @@ def sensor_noise(image: np.ndarray, exposure) -> float:
 
 
 def yarn_period_px(configuration, fabric: str, width_px: int) -> float:
-    """The fabric's yarn spacing in output pixels at the image's centre: the camera's footprint there (its
-    distance, field of view and `width_px` photosites; foreshortening along the view ignored)."""
+    """The fabric's yarn spacing in output pixels at the image's centre (`Configuration.yarn_period_px` of an
+    image of `width_px` photosites binned by OUTPUT_BINNING; foreshortening along the view ignored)."""
     from render_backend.geometry.fabric_presets import preset
 
-    camera = configuration.camera
-    distance = math.dist(camera.position, camera.target)
-    footprint = 2 * distance * math.tan(math.radians(camera.fov_deg) / 2) / width_px * OUTPUT_BINNING
-    return preset(fabric).weave.yarn_spacing_m / footprint
+    return configuration.yarn_period_px(width_px / OUTPUT_BINNING, preset(fabric).weave.yarn_spacing_m)
 
 
 def write_demo_captures(folder: str | Path, truth: TruthSettings | dict[str, TruthSettings], *,
                         raw_size: tuple[int, int] | None = None, progress=print) -> dict:  # fmt: skip
-    """Render the demo session into `folder` (the manifest, the chart, the dark frame, every sample shot as the
-    mean of two independently seeded truth renders, through the demo's camera) and write `settings.json`
-    beside the DNGs: the truth settings, the camera model, and per photograph its render noise, weave period,
+    """Render the demo session into `folder` (the manifest, the chart, the dark frame, the flats, every sample
+    shot as the mean of two independently seeded truth renders, through the demo's lens and camera, and its
+    bracket's other exposures) and write `settings.json` beside the DNGs: the truth settings, the camera model
+    and the sample camera's lens intrinsics, and per photograph its render noise, weave period,
     expected yarn period and render times (wall and CPU seconds). `truth`: one for every material, or one
     per material (silk needs more samples than cotton). Returns what settings.json holds."""
     from ingest.manifest import load_session
@@ -159,6 +157,7 @@ def write_demo_captures(folder: str | Path, truth: TruthSettings | dict[str, Tru
         "raw_size": list(raw_size),
         "output_binning": OUTPUT_BINNING,
         "camera": session.CAMERA.to_dict(),
+        "lens_intrinsics": asdict(session.LENS),
         "focal_length_m": session.FOCAL_LENGTH_M,
         "photos": photos,
         "seconds": time.perf_counter() - started,

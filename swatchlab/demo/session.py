@@ -1,4 +1,5 @@
-"""The built-in demo capture session: a chart shot, a dark frame and sample shots of two materials, as DNGs.
+"""The built-in demo capture session, as a lab shoots one: a chart shot, a dark frame, flat fields, sample shots
+of two materials (one of them bracketed), through a lens with vignetting and mild distortion, as DNGs.
 
 The chart shot is a spectral camera's photograph of the chart in the shot's own
 configuration (`swatchlab.demo.chart`: measured camera sensitivities,
@@ -8,16 +9,39 @@ of a more detailed truth model than any the pipeline fits
 renders, shifted by a fraction of a yarn, Mitsuba's `hair` BSDF with its TRT
 lobe, a spectral render through the same camera's sensitivities), so the
 gallery shows real differences between the models. All go through one camera
-(`CAMERA`, `ingest.synthetic_capture.CameraModel`: the lens's diffraction at the
+(`CAMERA`, `ingest.synthetic_capture.CameraModel`: the lens's cos^4 vignetting,
+`CORNER_FALLOFF` of the light at the frame's corners, its diffraction at the
 shot's f-number and a little defocus, the 4-spot optical low-pass filter, the
 Bayer mosaic, photon shot noise and read noise at the shot's ISO, 14 bits) at
 varied ISO / shutter / aperture, so that exposure normalisation matters.
+
+What a lab's session has besides, each used by ingest:
+
+- **Flat fields** (`role = "flat"`): a uniformly lit white target (`FLAT_TARGET`) through the same camera, one
+  exposure at about 60 % of the raw range. Ingest refuses a flat shot at another aperture than the shot it
+  divides, so the sample camera has one flat per aperture its shots use (`SAMPLE_FLATS`: f/5.6, f/8, f/11),
+  each shot naming its own. The chart shot's camera (45 degrees) is another camera setting, which no sample
+  flat may divide (the manifest refuses a flat of another camera); its corners darken as much, which would
+  bias the corner patches' colours, so it has its own flat (`CHART_FLAT`) rather than none.
+- **A calibrated lens** (`[camera.intrinsics]` on the sample camera, `LENS`): the macro lens's pinhole with its
+  principal point a few photosites off the frame's centre and a mild barrel distortion. The truth
+  photographs render through that pinhole (Mitsuba's perspective sensor with the principal point offset) and
+  are then distorted by the lens (`ingest.synthetic_capture.distort_linear_image`, on the linear image,
+  before the camera's optics), so ingest's undistortion gives the pinhole image back. The chart's camera has
+  no intrinsics (a field of view only).
+- **An exposure bracket** (`BRACKETS`): silk_01, exposed for silk's body so that its glints clip, also taken
+  one and two stops darker: the same truth render through the camera at the other shutter times. The merge
+  takes the glints from the shorter exposures; `[sensor]` gives it the camera's noise at ISO 100
+  (`sensor_lines`).
 
 Framing: each DNG is a 320 x 240 crop of a 4.78 um-photosite sensor behind a
 100 mm macro lens 0.43 m from the sample (`SAMPLE_FOV_DEG`, 0.88 degrees: 21 um
 of fabric per photosite, 41 um per pixel after `--demosaic half`), so a yarn
 spans several pixels (cotton's 0.30 mm about 7, silk's 0.12 mm about 3); the
-chart shot is a 45 degree view of the whole chart.
+chart shot is a 45 degree view of the whole chart. The vignetting and the distortion are stated over the
+DNG's frame, as if it were the lens's whole field: a 100 mm lens's natural falloff over a 1.5 mm crop would
+be 0.02 % and a k1 of -0.05 would move its corners 0.001 px, too little for the flat and the undistortion to
+show their work.
 """
 
 from __future__ import annotations
@@ -27,14 +51,17 @@ from pathlib import Path
 
 import numpy as np
 
+from configuration import CameraIntrinsics
 from ingest.dng_writer import DngExposure, write_dng
-from ingest.synthetic_capture import CameraModel, LensModel, SensorModel
+from ingest.synthetic_capture import CameraModel, LensModel, SensorModel, distort_linear_image
 from swatchlab.demo.truth import HairFiber, TruthSettings
 
 REFERENCE = DngExposure(iso=100, exposure_s=1 / 60, f_number=8.0)
 BLACK_LEVELS = (512, 514, 510, 512)
-CAMERA = CameraModel(sensor=SensorModel(black_levels=BLACK_LEVELS, bits=14), lens=LensModel(),
-                     reference_exposure_s=REFERENCE.exposure_s, reference_f_number=REFERENCE.f_number)  # fmt: skip
+CORNER_FALLOFF = 0.2  # the vignetting: a fifth of the light lost at the frame's corners (cos^4 law)
+CAMERA = CameraModel(sensor=SensorModel(black_levels=BLACK_LEVELS, bits=14),
+                     lens=LensModel(corner_falloff=CORNER_FALLOFF), reference_exposure_s=REFERENCE.exposure_s,
+                     reference_f_number=REFERENCE.f_number)  # fmt: skip
 WHITE_LEVEL = CAMERA.sensor.white_level
 RAW_SIZE = (240, 320)  # height, width of the mosaic: the truth renders are the demo's slowest step
 TRUTH_SPP = 32  # the truth photographs' samples per pixel (their render noise; `demo --truth-spp`)
@@ -42,6 +69,13 @@ TRUTH_SPP = 32  # the truth photographs' samples per pixel (their render noise; 
 SHIPPED_CAPTURES = Path(__file__).with_name("shipped")
 FOCAL_LENGTH_M = 0.100  # a macro lens: the 320-photosite crop then sees 6.6 mm of fabric
 SAMPLE_FOV_DEG = math.degrees(2 * math.atan(RAW_SIZE[1] * CAMERA.sensor.pixel_pitch_m / (2 * FOCAL_LENGTH_M)))
+# The sample camera's calibrated lens, stated at the DNG's size: the macro lens's focal length in photosites, the
+# principal point (+3, -2) photosites off the frame's centre, a barrel distortion of 1.0 % at the frame's corners
+# (OpenCV's k1 is per normalised radius squared, and this long lens's corner lies at r = 0.0096 of its focal
+# length: k1 -110 moves the corners 2 photosites inward).
+_FOCAL_PX = round(FOCAL_LENGTH_M / CAMERA.sensor.pixel_pitch_m, 4)
+LENS = CameraIntrinsics(fx=_FOCAL_PX, fy=_FOCAL_PX, cx=(RAW_SIZE[1] - 1) / 2 + 3, cy=(RAW_SIZE[0] - 1) / 2 - 2,
+                        width_px=RAW_SIZE[1], height_px=RAW_SIZE[0], k1=-110.0)  # fmt: skip
 # The truth fibers: absorption from a colour by Chiang et al.'s mapping at beta_n (silk pale gold, cotton dyed
 # blue); silk smooth and shiny, cotton rough.
 MATERIALS = {
@@ -50,14 +84,33 @@ MATERIALS = {
 }
 # (file, material, split, light azimuth deg, exposure)
 SAMPLE_SHOTS = (
-    # silk's glints need two stops less than the chart, cotton one
-    ("silk_01.dng", "silk", "fit", 0.0, DngExposure(100, 1 / 250, 8.0)),
+    # silk's glints need two stops less than the chart, cotton one; silk_01 is exposed for silk's body instead (two
+    # stops more than the chart: its glints clip) and bracketed (BRACKETS) for its glints
+    ("silk_01.dng", "silk", "fit", 0.0, DngExposure(100, 1 / 15, 8.0)),
     ("silk_02.dng", "silk", "fit", 60.0, DngExposure(200, 1 / 500, 8.0)),
     ("silk_03.dng", "silk", "holdout", 120.0, DngExposure(400, 1 / 500, 11.0)),
     ("cotton_01.dng", "cotton", "fit", 0.0, DngExposure(100, 1 / 60, 11.0)),
     ("cotton_02.dng", "cotton", "fit", 90.0, DngExposure(200, 1 / 125, 11.0)),
     ("cotton_03.dng", "cotton", "holdout", 180.0, DngExposure(100, 1 / 250, 5.6)),
 )
+# The white target of the flats, as a scene value: 60 % of the raw range at the reference exposure (and at each
+# flat's own, their shutter times keeping t / N^2 near the reference's), no pixel near white.
+FLAT_TARGET = 0.75
+# (file, exposure): the sample camera's flats, one per aperture of its shots (vignetting is measured at the
+# aperture it is shot at); the chart camera's flat at the chart's exposure.
+SAMPLE_FLATS = (
+    ("flat_f5.6.dng", DngExposure(100, 1 / 125, 5.6)),
+    ("flat_f8.dng", DngExposure(100, 1 / 60, 8.0)),
+    ("flat_f11.dng", DngExposure(100, 1 / 30, 11.0)),
+)
+CHART_FLAT = ("flat_chart.dng", REFERENCE)
+# A shot's other exposures (file, exposure): silk_01 one and two stops darker, from the same truth render.
+BRACKETS = {
+    "silk_01.dng": (
+        ("silk_01_m1.dng", DngExposure(100, 1 / 30, 8.0)),
+        ("silk_01_m2.dng", DngExposure(100, 1 / 60, 8.0)),
+    ),
+}
 
 
 def _capture(scene: np.ndarray, exposure: DngExposure, rng: np.random.Generator) -> np.ndarray:
@@ -65,7 +118,28 @@ def _capture(scene: np.ndarray, exposure: DngExposure, rng: np.random.Generator)
                           rng=rng)  # fmt: skip
 
 
+def flat_of(exposure: DngExposure) -> str:
+    """The sample camera's flat shot at `exposure`'s aperture."""
+    return next(file for file, flat in SAMPLE_FLATS if flat.f_number == exposure.f_number)
+
+
+def sensor_lines() -> list[str]:
+    """The manifest's `[sensor]`: `CAMERA`'s electrons per DN at ISO 100 and its read noise in DN there (before
+    and after the gain, and quantisation's 1/12), which a bracket's merge weights by."""
+    sensor = CAMERA.sensor
+    gain = sensor.electrons_per_dn(100.0)
+    read_noise_dn = math.sqrt(sensor.noise_variance_dn2(0.0, 100.0))
+    return ["[sensor]", f"electrons_per_dn = {gain:.4f}", f"read_noise_dn = {read_noise_dn:.4f}"]
+
+
+def capture_files() -> list[str]:
+    """Every DNG of the session, in the order `write_captures` takes them."""
+    return ["chart.dng", "dark_100_60.dng", *(file for file, *_ in SAMPLE_SHOTS), *(file for file, _ in SAMPLE_FLATS),
+            CHART_FLAT[0], *(file for members in BRACKETS.values() for file, _ in members)]  # fmt: skip
+
+
 def _manifest() -> str:
+    lens = LENS
     lines = [
         'name = "demo"',
         "",
@@ -77,11 +151,15 @@ def _manifest() -> str:
         "[apparatus]",
         "sample_size_m = [0.05, 0.05]",
         "",
+        *sensor_lines(),
+        "",
         "[camera]",
         "position = [0.0, -0.25, 0.35]",
         "target = [0.0, 0.0, 0.0]",
         "up = [0.0, 0.0, 1.0]",
-        f"fov_deg = {SAMPLE_FOV_DEG:.6f}",  # 6.6 mm of the 5 cm sample: a scene holds only what the camera sees
+        # The lens's pinhole sees 6.6 mm of the 5 cm sample (`SAMPLE_FOV_DEG`): a scene holds only what the camera sees
+        "[camera.intrinsics]",
+        *(f"{key} = {getattr(lens, key)!r}" for key in ("fx", "fy", "cx", "cy", "width_px", "height_px", "k1")),
         "",
         "[light]",
         "position = [0.3, 0.0, 0.4]",
@@ -95,6 +173,7 @@ def _manifest() -> str:
         "[[shots]]",
         'file = "chart.dng"',
         'role = "chart"',
+        f'flat = "{CHART_FLAT[0]}"',
         "[shots.camera]",
         "fov_deg = 45.0",
         "[shots.chart]",
@@ -105,7 +184,10 @@ def _manifest() -> str:
         'role = "dark"',
         "",
     ]
-    for file, material, split, azimuth, _ in SAMPLE_SHOTS:
+    for file, _ in SAMPLE_FLATS:
+        lines += ["[[shots]]", f'file = "{file}"', 'role = "flat"', ""]
+    lines += ["[[shots]]", f'file = "{CHART_FLAT[0]}"', 'role = "flat"', "[shots.camera]", "fov_deg = 45.0", ""]
+    for file, material, split, azimuth, exposure in SAMPLE_SHOTS:
         x, y = 0.45 * math.cos(math.radians(azimuth)), 0.45 * math.sin(math.radians(azimuth))
         lines += [
             "[[shots]]",
@@ -113,6 +195,11 @@ def _manifest() -> str:
             'role = "sample"',
             f'material = "{material}"',
             f'split = "{split}"',
+            f'flat = "{flat_of(exposure)}"',
+        ]
+        if file in BRACKETS:
+            lines.append("bracket = [" + ", ".join(f'"{member}"' for member, _ in BRACKETS[file]) + "]")
+        lines += [
             "[shots.light]",
             f"position = [{x:.4f}, {y:.4f}, 0.4]",
             "",
@@ -162,16 +249,24 @@ def truth_images(folder: str | Path, truth: TruthSettings | dict[str, TruthSetti
 
 def write_captures(folder: str | Path, images: dict[str, np.ndarray]) -> Path:
     """The session's DNGs from its linear images (`truth_images`): each through `CAMERA` at its exposure
-    (deterministic: one noise seed), the dark frame at the reference exposure."""
+    (deterministic: one noise seed), the sample shots (and their brackets) first distorted by `LENS`, the
+    dark frame at the reference exposure, the flats of a white target of `FLAT_TARGET`."""
     folder = Path(folder)
     rng = np.random.default_rng(20261212)
     height, width = images["chart.dng"].shape[:2]
-    exposures = {"chart.dng": REFERENCE, **{file: exposure for file, *_, exposure in SAMPLE_SHOTS}}
-    written = {"chart.dng": images["chart.dng"], "dark_100_60.dng": np.zeros((height, width, 3))}
-    written.update((file, images[file]) for file, *_ in SAMPLE_SHOTS)
-    for file, image in written.items():
-        write_dng(folder / file, _capture(image, exposures.get(file, REFERENCE), rng), black_levels=BLACK_LEVELS,
-                  white_level=WHITE_LEVEL, exposure=exposures.get(file, REFERENCE))  # fmt: skip
+    photographs = {file: distort_linear_image(images[file], LENS) for file, *_ in SAMPLE_SHOTS}
+    written = {
+        "chart.dng": (images["chart.dng"], REFERENCE),
+        "dark_100_60.dng": (np.zeros((height, width, 3)), REFERENCE),
+    }
+    written.update((file, (photographs[file], exposure)) for file, *_, exposure in SAMPLE_SHOTS)
+    white = np.full((height, width, 3), FLAT_TARGET)
+    written.update((file, (white, exposure)) for file, exposure in (*SAMPLE_FLATS, CHART_FLAT))
+    written.update((member, (photographs[file], exposure)) for file, members in BRACKETS.items()
+                   for member, exposure in members)  # fmt: skip
+    for file, (image, exposure) in written.items():
+        write_dng(folder / file, _capture(image, exposure, rng), black_levels=BLACK_LEVELS, white_level=WHITE_LEVEL,
+                  exposure=exposure)  # fmt: skip
     return folder
 
 
@@ -187,7 +282,7 @@ def copy_shipped_captures(source: str | Path, folder: str | Path) -> Path:
     if manifest.read_text() != _manifest():
         raise ValueError(f"shipped demo captures {manifest}: not the manifest this swatchlab writes (another "
                          "framing or shot list); write them again with scripts/make_demo_captures.py")  # fmt: skip
-    files = ["session.toml", "settings.json", "chart.dng", "dark_100_60.dng", *(file for file, *_ in SAMPLE_SHOTS)]
+    files = ["session.toml", "settings.json", *capture_files()]
     missing = [name for name in files if not (source / name).is_file()]
     if missing:
         raise FileNotFoundError(f"shipped demo captures {source}: {', '.join(missing)} missing; write them again "

@@ -8,8 +8,8 @@ calibration (and alignment setting) is reported `unchanged`, not recomputed
 an old workspace gains them on its next compare).
 
 The yarn-scale metrics (`compare.texture`) take one yarn period in pixels:
-`yarn_scale_px`, the material's yarn spacing over the camera's pixel footprint
-at the sample's centre.
+`Configuration.yarn_period_px`, the material's yarn spacing over the camera's
+pixel footprint at the sample's centre.
 Each comparison is a `jobs.CompareJob` (by object reference), so it runs on
 any executor, as renders do; this process alone writes.
 """
@@ -21,7 +21,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from catalog import ComparisonRecord, ShotRender, Workspace
-from configuration import Configuration
 from configuration.vocabulary import METRIC_NAMES
 from swatchlab.executors import DEFAULT_RETRIES, InProcess, JobFailed
 from swatchlab.jobs import CompareJob, run_compare_job
@@ -44,21 +43,6 @@ def yarn_spacing_m(preset_name: str | None) -> float:
     from render_backend.geometry.fabric_presets import preset
 
     return preset(preset_name).weave.yarn_spacing_m if preset_name else FALLBACK_YARN_SPACING_M
-
-
-def pixel_footprint_m(configuration: Configuration, width: int) -> float:
-    """The width one pixel sees at the sample's centre (the origin), across the line of sight: distance x
-    2 tan(fov / 2) / width, the field of view horizontal. Along a tilted sample's slope a pixel sees more (by
-    1 / cos of the tilt), so a yarn spans fewer pixels there; the yarn scale takes the larger count (it
-    averages the fibers away along both axes, and its spectrum band then reaches down to either period)."""
-    camera = configuration.camera
-    distance = math.dist(camera.position, (0.0, 0.0, 0.0))
-    return distance * 2.0 * math.tan(math.radians(camera.fov_deg) / 2.0) / width
-
-
-def yarn_scale_px(configuration: Configuration, width: int, spacing_m: float) -> float:
-    """One yarn period in pixels of an image `width` pixels wide: `spacing_m` over the pixel footprint."""
-    return spacing_m / pixel_footprint_m(configuration, width)
 
 
 def _material_presets(manifest_text: str) -> dict[str, str | None]:
@@ -136,7 +120,7 @@ def _compare_locked(workspace: Workspace, session_name: str, settings: CompareSe
             finish(index, item, "unchanged", found)
             continue
         image = images[item.render.image_id]
-        scale = yarn_scale_px(item.configuration, item.render.width, yarn_spacing_m(presets.get(item.material)))
+        scale = item.configuration.yarn_period_px(item.render.width, yarn_spacing_m(presets.get(item.material)))
         jobs.append(CompareJob(objects=str(workspace.objects.root), photo=image.object_sha256,
                                clipped=image.mask_sha256, render=item.render.object_sha256,
                                matrix=None if matrix is None else tuple(map(tuple, matrix.tolist())),

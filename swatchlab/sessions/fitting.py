@@ -210,13 +210,13 @@ def _fit_inputs(workspace: Workspace, session_name: str, material: str, uncalibr
 
 def _photo_target(row, photos: dict, yarn_spacing: float):
     """A shot's calibrated photograph as a `FitTarget` at its own resolution."""
-    from fit.targets import FitTarget, yarn_period_px
+    from fit.targets import FitTarget
 
     image, usable = photos[row.image_id]
     if not usable.any():
         raise FitJobError(f"shot {row.file}: no usable pixel (the sample is out of view or all clipped)")
     return FitTarget(row.configuration, image, usable.astype(np.float64), name=row.file,
-                     yarn_period_px=yarn_period_px(row.configuration, row.width, yarn_spacing))  # fmt: skip
+                     yarn_period_px=row.configuration.yarn_period_px(row.width, yarn_spacing))  # fmt: skip
 
 
 def _fit_targets(inputs: _FitInputs, photos: dict, max_width: int) -> list:
