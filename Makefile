@@ -5,7 +5,7 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test test-fast lint bench
 # The suite on every core (pytest-xdist): one worker per core, a test module (or the demo's modules) per worker;
 # tests/conftest.py says how they are grouped. `make test PARALLEL=` runs it in one process.
-PARALLEL := -n auto --dist loadgroup
+PARALLEL := -n auto --dist loadgroup --no-loadscope-reorder
 
 $(STAMP): pyproject.toml scripts/bootstrap.sh
 	./scripts/bootstrap.sh

@@ -186,9 +186,10 @@ def demo_workspace(demo_run) -> Path:
 
 
 # -- running on several cores -------------------------------------------------------------------------------------
-# `make test` runs the suite under pytest-xdist (`-n auto --dist loadgroup`). Each module is one group, so its
-# module-scoped fixtures are built once, on one worker; the modules that share the suite's one demo run
-# (`demo_run`, a session fixture) are one group, so the demo runs once. The longest groups go first (measured:
+# `make test` runs the suite under pytest-xdist (`-n auto --dist loadgroup --no-loadscope-reorder`). Each module
+# is one group, so its module-scoped fixtures are built once, on one worker; the modules that share the suite's
+# one demo run (`demo_run`, a session fixture) are one group, so the demo runs once. The groups are handed out in
+# this hook's order (the option keeps xdist from sorting them by test count): the longest first (measured:
 # `pytest --durations`, 17 Dec), then the other modules with slow tests, most first, so the last minutes are not
 # one worker's long module while the other idles.
 _LONGEST_FIRST = ("demo", "tests/test_fitting.py", "tests/test_fit_command.py", "tests/test_render_executors.py",

@@ -101,7 +101,7 @@ def test_a_fit_recovers_known_parameters_within_a_tenth_of_each_range():
     On the same geometry the pixel-wise loss is the right one: it sees the fibers' own highlights, which pin
     beta_R; the yarn-scale loss (the default, for photographs of other fibers) averages them away, and from
     these eight 32 x 24 shots it left beta_R 0.49 off (every other parameter within 0.022; measured)."""
-    targets = synthetic_targets(TRUTH, "cotton", resolution=(32, 24), spp=1024, quality=SKETCH)
+    targets = synthetic_targets(TRUTH, "cotton", resolution=(32, 24), spp=256, quality=SKETCH)
     before = parameter_error(START, TRUTH)
     started = time.perf_counter()
     result = fit(targets, "cotton", START, FitSettings(iterations=50, learning_rate=0.05, spp=16, loss="pixel", quality=SKETCH))
@@ -110,7 +110,8 @@ def test_a_fit_recovers_known_parameters_within_a_tenth_of_each_range():
     for slot, b, a in zip(SLOTS, before, after, strict=True):
         print(f"  {slot_label(slot):13s} error (rescaled units) {b:.3f} -> {a:.3f}")
     assert before.max() > 0.25  # the start is far from the truth
-    # At SKETCH every parameter ends within 0.035 (beta_R 0.035; measured 17 Dec). At today's preview (every
+    # At SKETCH every parameter ends within 0.035 (beta_R 0.035; measured 17 Dec; with these 256 spp targets
+    # 0.028, beta_R again, the fit 178 s of the test's 190 on the idle machine). At today's preview (every
     # fiber, depth 12) beta_R ends 0.29-0.37 off, the others within 0.06: all those fibers hide the R lobe.
     assert after.max() < 0.1, dict(zip(map(slot_label, SLOTS), np.round(after, 3), strict=True))
     assert result.final_loss < result.losses[0]
