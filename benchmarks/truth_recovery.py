@@ -38,8 +38,9 @@ recovered parameters beside the truth's where they mean the same (`comparable_pa
 Volume/BCSDF models, whose unknowns are the R + TT BCSDF's, c_r against the truth's mean R attenuation, c_tt
 against its mean TT attenuation (both averaged over the fiber's width at normal incidence), and the lobe
 widths against the truth's; the microflake model's unknowns (SGGX sigma, the medium's albedo) have no
-counterpart in the hair BSDF, and the table says so. Writes results.json (temp file + rename) and
-truth_recovery.png to `--out`. The goal for the fiber model: held-out mean-colour ΔE00 at most 2.0 and
+counterpart in the hair BSDF, and the table says so. Writes results.json (temp file + rename) to `--out`
+after every model's evaluation (`"complete": false` until the last: a run of hours keeps what it measured),
+and truth_recovery.png at the end. The goal for the fiber model: held-out mean-colour ΔE00 at most 2.0 and
 yarn-scale error within 1.5x the floor's.
 """
 
@@ -354,9 +355,9 @@ def _scores(photos, renders, usables, periods) -> dict[str, list[float]]:
     return {metric: [shot[metric] for shot in per_shot] for metric in METRICS}
 
 
-def run_material(material: str, args, started: float) -> dict:
+def run_material(material: str, args, started: float, on_model=lambda entry: None) -> dict:
     """Photographs, floor, and every model's fit and held-out scores for one material (`results["materials"]`'s
-    entry)."""
+    entry); `on_model(entry)` after each model's (a run of hours keeps what it has measured)."""
     from configuration.sample_region import sample_region_mask
     from fit.fitting import FitSettings, fit
     from fit.targets import FitTarget
@@ -416,6 +417,7 @@ def run_material(material: str, args, started: float) -> dict:
                                   "parameters": result.parameters,
                                   "initial": result.initial, "warnings": result.warnings(),
                                   "comparable": comparable}  # fmt: skip
+        on_model(entry)
     return entry
 
 
@@ -489,9 +491,18 @@ def main(argv: list[str] | None = None) -> dict:
                             "iso": ISO},
                "layout": {split: [asdict(shot) for shot in shots] for split, shots in layout.items()},
                "materials": {}}  # fmt: skip
+    results["complete"] = False
+
+    def keep(material: str, entry: dict) -> None:  # results.json after every model: partial, and says so
+        results["materials"][material] = entry
+        results["wall_s"] = time.perf_counter() - started
+        write_json(args.out / "results.json", results)
+
     for material in args.materials:
-        results["materials"][material] = run_material(material, args, started)
+        results["materials"][material] = run_material(material, args, started,
+                                                      on_model=lambda entry, m=material: keep(m, entry))  # fmt: skip
     results["wall_s"] = time.perf_counter() - started
+    results["complete"] = True
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "results.json", results)
     plot(results, args.out / "truth_recovery.png")

@@ -149,7 +149,9 @@ def run_cli(*args: str, env: dict | None = None, cwd: Path | None = None,
     )
 
 
-DEMO_TRUTH_SPP = 8  # the suite's demo photographs: noisier than make demo's 32 spp, four times cheaper
+# The suite's demo is `make demo`'s: the shipped captures, every model fitted in the demo's 20 steps (10 steps
+# leave cotton's held-out ΔE00 at 14.4 against 5.3 after 20: measured 17 Dec).
+DEMO_FIT_STEPS = 20
 
 
 def ingested_cotton_session(parent: Path, lights: list) -> Path:
@@ -171,9 +173,9 @@ def ingested_cotton_session(parent: Path, lights: list) -> Path:
 def demo_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     """`swatchlab demo --json --no-serve` run once for the whole suite: (its workspace, the process)."""
     workspace = tmp_path_factory.mktemp("demo") / "ws"
-    # The whole demo, its three fits of 20 steps included (about 4 minutes idle; beside the other worker, more)
-    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--truth-spp", str(DEMO_TRUTH_SPP),
-                     "--json", "--no-serve", timeout=900)  # fmt: skip
+    # The whole demo on its shipped captures, as `make demo` runs it (about 3 minutes idle)
+    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--fit-iterations",
+                     str(DEMO_FIT_STEPS), "--json", "--no-serve", timeout=900)  # fmt: skip
     return workspace, result
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import DEMO_TRUTH_SPP, run_cli
+from conftest import DEMO_FIT_STEPS, run_cli
 
 from catalog import Workspace
 from fit.settings import FitSettings
@@ -161,9 +161,13 @@ def test_the_capture_generator_writes_the_session_its_settings_and_measurements(
 
 @pytest.mark.slow  # builds a rendered workspace (minutes on 2 cores); `make test` runs it
 def test_demo_session_is_valid_and_deterministic(demo_run, tmp_path):
+    """The demo's session is the shipped captures, byte for byte; rendered instead (`demo --truth-spp`), it is
+    the same bytes every time (at 1 spp and depth 4 here: about 10 s a write)."""
     workspace, _ = demo_run
-    first = write_demo_session(tmp_path / "a", truth_spp=DEMO_TRUTH_SPP)
-    assert _digest(first) == _digest(workspace / "demo")  # written again, byte for byte the demo's
+    assert _digest(workspace / "demo") == _digest(demo_session.SHIPPED_CAPTURES)
+    cheap = TruthSettings(spp=1, max_depth=4)
+    first = write_demo_session(tmp_path / "a", truth=cheap)
+    assert _digest(first) == _digest(write_demo_session(tmp_path / "b", truth=cheap))
     session = load_session(first)
     roles = [shot.role for shot in session.shots]
     assert roles.count("chart") == 1 and roles.count("dark") == 1
@@ -190,9 +194,9 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     from render_backend.models.registry import MODELS
 
     fits = {fitted["model"]: fitted for fitted in stages["fit"]["fits"]}  # every model it renders (--model all)
-    assert f"[demo] fit cotton ({', '.join(MODELS)}; 20 steps each):" in result.stderr
+    assert f"[demo] fit cotton ({', '.join(MODELS)}; {DEMO_FIT_STEPS} steps each):" in result.stderr
     assert stages["fit"]["material"] == "cotton" and list(fits) == list(MODELS)
-    assert all(f["iterations"] == 20 and f["parameters"] != f["initial"] for f in fits.values())
+    assert all(f["iterations"] == DEMO_FIT_STEPS and f["parameters"] != f["initial"] for f in fits.values())
     renders = stages["render"]["renders"]
 
     assert len(renders) == 6 * len(MODELS) and {r["material"] for r in renders} == {"silk", "cotton"}
@@ -209,7 +213,7 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
         (m, s) for m in ("silk", "cotton") for s in ("fit", "holdout")
     }
     # The photographs are the truth model's, not any model's: no comparison is near exact. The fitted
-    # material's colour is much closer than the unfitted one's (make demo: 2.3 against 19.4 for the fiber model).
+    # material's colour is much closer than the unfitted one's (fiber model, held out: 5.3 against 12.2).
     assert min(c["rmse"] for c in comparisons) > 0.05
     colour = {(a["material"], a["model"], a["split"]): a["delta_e"] for a in stages["compare"]["aggregates"]}
     assert colour["cotton", "fiber", "holdout"] < 0.5 * colour["silk", "fiber", "holdout"]

@@ -36,7 +36,9 @@ def cli(workspace, *args):
 def fitted_session(tmp_path_factory):
     root = tmp_path_factory.mktemp("fit") / "session"
     shots = [(file, "wool", split, *angles) for file, split, *angles in SHOTS]
-    workspace = write_rendered_session(root, shots, {"wool": {"preset": "cotton"}}, TRUTH)
+    # 64 spp photographs: the 30-step fit ends as close as from 256 spp ones (the mean error of the parameters
+    # other than beta_R 0.161 -> 0.054, against 0.055; measured 17 Dec), in half the fixture's render time
+    workspace = write_rendered_session(root, shots, {"wool": {"preset": "cotton"}}, TRUTH, spp=64)
     uncalibrated = cli(workspace, "fit", "test-session", "--material", "wool", "--iterations", "2")
     unknown = cli(workspace, "fit", "test-session", "--material", "silk", "--iterations", "2")
     add_known_calibration(workspace)

@@ -196,8 +196,9 @@ def test_one_light_gives_a_fit_with_a_warning_naming_what_it_could_not_identify(
 
 @pytest.mark.slow
 def test_a_repeated_fit_gives_the_same_parameters_and_the_same_evaluation_render():
-    """Repeats differ only in the float32 order of the gradients' sums (1e-8 relative); the rounded
-    parameters are the same, and renders of the same parameters are bit-identical."""
+    """Repeats differ only in the float32 order of the gradients' sums: a few float32 ulps (measured up to
+    1.5e-7 in rescaled units beside another busy worker). Rounded to ROUNDING_UNIT they are the same unless a
+    value lies that close to a rounding boundary; renders of the same parameters are bit-identical."""
     from render_backend.render import render
     from render_backend.settings import RenderSettings
 
@@ -207,8 +208,9 @@ def test_a_repeated_fit_gives_the_same_parameters_and_the_same_evaluation_render
     u1 = to_vector(first.unrounded, "rescaled")
     u2 = to_vector(second.unrounded, "rescaled")
     print("largest difference of the unrounded parameters (rescaled units):", np.abs(u1 - u2).max())
-    assert np.abs(u1 - u2).max() < 1e-3 * ROUNDING_UNIT
-    assert first.parameters == second.parameters
+    assert np.abs(u1 - u2).max() < 1e-2 * ROUNDING_UNIT  # 1e-6: about 16 float32 ulps at 1
+    if np.array_equal(np.round(u1 / ROUNDING_UNIT), np.round(u2 / ROUNDING_UNIT)):  # no value straddles a boundary
+        assert first.parameters == second.parameters
     configuration, settings = targets[0].configuration, RenderSettings("preview", spp=4)
     images = [render(configuration, "fiber", first.parameters, settings, resolution=TINY, fabric="cotton").image
               for _ in range(2)]  # fmt: skip

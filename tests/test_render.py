@@ -17,13 +17,14 @@ from render_backend.visibility import sample_fibers, visible_region
 SAMPLE = SamplePlacement(size_m=(0.05, 0.05))
 
 
-def configuration(distance: float, fov_deg: float, rotation_deg: float = 0.0) -> Configuration:
+def configuration(distance: float, fov_deg: float, rotation_deg: float = 0.0,
+                  size_m: tuple[float, float] = SAMPLE.size_m) -> Configuration:  # fmt: skip
     elevation = math.radians(60)
     position = (0.0, -distance * math.cos(elevation), distance * math.sin(elevation))
     return Configuration(
         camera=Camera(position=position, target=(0.0, 0.0, 0.0), up=(0.0, 0.0, 1.0), fov_deg=fov_deg),
         light=Light(position=(0.05, -0.02, 0.1), spectrum=Spectrum("d65"), intensity_w_sr=0.02),
-        sample=SamplePlacement(size_m=SAMPLE.size_m, rotation_deg=rotation_deg),
+        sample=SamplePlacement(size_m=size_m, rotation_deg=rotation_deg),
     )
 
 
@@ -45,15 +46,19 @@ def test_visible_region_is_what_the_camera_sees():
 
 @pytest.mark.slow
 def test_a_narrow_view_builds_far_fewer_fibers_and_renders_the_same(tmp_path):
+    """On a 2.5 cm sample (the whole one, unculled, is the test's cost: a quarter of the 5 cm sample's fibers),
+    a view of about 0.1 cm^2 of it (2.1 million points whole, a tenth of that culled), and one of all of it."""
     quality = quality_preset("preview")
-    few = sample_fibers(NARROW, "cotton", RESOLUTION, quality)
-    many = sample_fibers(WIDE, "cotton", RESOLUTION, quality)
+    small = (0.025, 0.025)
+    narrow, wide = configuration(0.02, 10.0, size_m=small), configuration(0.06, 45.0, size_m=small)
+    few = sample_fibers(narrow, "cotton", RESOLUTION, quality)
+    many = sample_fibers(wide, "cotton", RESOLUTION, quality)
     print(f"kept: narrow view {few.count} fibers / {len(few.points)} points, whole {many.count} / {len(many.points)}")
     assert few.count < many.count and 8 * len(few.points) < len(many.points)
     params = PRESETS["cotton"].parameters
     settings = RenderSettings(quality, seed=5, spp=64)
-    culled = render(NARROW, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton")
-    whole = render(NARROW, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton", cull=False)
+    culled = render(narrow, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton")
+    whole = render(narrow, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton", cull=False)
     assert culled.fibers_kept == few.count and culled.control_points == len(few.points)
     assert whole.control_points > 8 * culled.control_points
     mean_culled, mean_whole = culled.image.mean(), whole.image.mean()
@@ -126,8 +131,9 @@ def test_shots_that_differ_in_their_light_share_one_scene_and_render_the_same():
 
 @pytest.mark.slow
 def test_a_warm_scene_cache_changes_no_pixel_and_keeps_only_its_size():
-    """Renders through a cache (hits with the light moved there and back, and a second camera that evicts the
-    first from a cache of one) give the bytes of renders with no cache at all."""
+    """Renders through a cache (hits with the light moved there and back, and a second camera, seeing another
+    part of the sample, that evicts the first from a cache of one) give the bytes of renders with no cache at
+    all."""
     from dataclasses import replace
 
     params = PRESETS["cotton"].parameters
@@ -147,13 +153,15 @@ def test_a_warm_scene_cache_changes_no_pixel_and_keeps_only_its_size():
     for got, expected in zip(images(warm), cold, strict=True):  # every render a hit now
         np.testing.assert_array_equal(got, expected)
     one = SceneCache(size=1)
-    wide = render(WIDE, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton", scenes=one)
-    (wide_key,) = one.keys()
+    # A larger patch of the sample: another scene, and far cheaper to build than the whole sample's (WIDE)
+    farther = configuration(0.08, 10.0)
+    far = render(farther, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton", scenes=one)
+    (far_key,) = one.keys()
     narrow = render(NARROW, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton", scenes=one)
-    assert len(one) == 1 and wide_key not in one  # the wide view's scene went out
+    assert len(one) == 1 and far_key not in one  # the other view's scene went out
     np.testing.assert_array_equal(narrow.image, cold[0])
     np.testing.assert_array_equal(
-        wide.image, render(WIDE, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton").image
+        far.image, render(farther, "fiber", params, settings, resolution=RESOLUTION, fabric="cotton").image
     )
 
 
@@ -162,7 +170,9 @@ def test_sample_region_mask_is_where_the_sample_renders():
     from configuration.sample_region import sample_region_mask
 
     params = PRESETS["cotton"].parameters
-    for config in (WIDE, configuration(0.12, 45.0, rotation_deg=30.0)):
+    # A 2.5 cm sample seen whole with background around it, as WIDE sees the 5 cm one (a quarter of its fibers)
+    small = (0.025, 0.025)
+    for config in (configuration(0.06, 45.0, size_m=small), configuration(0.06, 45.0, rotation_deg=30.0, size_m=small)):
         mask = sample_region_mask(config, RESOLUTION)
         covered = render(config, "fiber", params, RenderSettings("preview", spp=16), resolution=RESOLUTION, fabric="cotton")
         lit = covered.image.sum(axis=2) > 0

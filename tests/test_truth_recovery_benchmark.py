@@ -137,6 +137,21 @@ def test_results_are_written_atomically(bench, tmp_path):
     assert [p.name for p in path.parent.iterdir()] == ["results.json"]
 
 
+def test_a_run_stopped_midway_keeps_every_model_it_measured(bench, tmp_path, monkeypatch):
+    """results.json after each model's evaluation, marked incomplete; a run of hours loses at most one model."""
+
+    def one_model_then_stop(material, args, started, on_model):
+        on_model({"models": {"fiber": {"summary": "measured"}}})
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bench, "run_material", one_model_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        bench.main(["--quick", "--out", str(tmp_path)])
+    partial = json.loads((tmp_path / "results.json").read_text())
+    assert partial["complete"] is False and partial["materials"] == {"cotton": {"models": {"fiber": {"summary": "measured"}}}}
+    assert [p.name for p in tmp_path.iterdir()] == ["results.json"]  # no temp file, no plot yet
+
+
 @pytest.mark.slow
 def test_quick_run_end_to_end(tmp_path):
     command = [sys.executable, str(SCRIPT), "--quick", "--resolution", "16x12", "--truth-spp", "4", "--fit-spp", "2",
@@ -145,6 +160,7 @@ def test_quick_run_end_to_end(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     assert done.stderr.startswith("[")  # progress from the first line
     results = json.loads((tmp_path / "results.json").read_text())
+    assert results["complete"] is True
     entry = results["materials"]["cotton"]
     assert set(entry["models"]) == {"fiber", "volume-bcsdf", "microflake"}
     for result in entry["models"].values():
