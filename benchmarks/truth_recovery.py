@@ -309,8 +309,9 @@ def write_json(path: Path, data: dict) -> None:
 
 
 def plot(results: dict, path: Path) -> None:
-    """Per material, bars of each model's held-out yarn-scale error and ΔE00 over the floor's (PNG, temp +
-    rename)."""
+    """Per material, bars of each model's held-out yarn-scale error and ΔE00 over the floor's, on a log scale
+    (a ratio of 28 and one of 1.2 both readable), each bar labelled with its ratio and each model with its
+    median ΔE00 (PNG, temp + rename)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -324,11 +325,14 @@ def plot(results: dict, path: Path) -> None:
         x = np.arange(len(models))
         for offset, (metric, label) in zip((-0.2, 0.2), (("yarn_scale", "yarn-scale error"), ("delta_e", "ΔE00")),
                                            strict=True):  # fmt: skip
-            axis.bar(x + offset, [models[m]["summary"][metric]["ratio"] for m in models], 0.4, label=label)
+            bars = axis.bar(x + offset, [models[m]["summary"][metric]["ratio"] for m in models], 0.4, label=label)
+            axis.bar_label(bars, fmt="%.2g", fontsize=8)
+        axis.set_yscale("log")
         axis.axhline(1.0, color="black", linewidth=0.8)
         axis.axhline(GOAL_YARN_SCALE_RATIO, color="grey", linewidth=0.8, linestyle="--")
-        axis.set_xticks(x, list(models))
-        axis.set(title=material, ylabel="held-out median / floor's")
+        axis.set_xticks(x, [f"{m}\nΔE00 {models[m]['summary']['delta_e']['median']:.1f}" for m in models])
+        floor = results["materials"][material]["floor"]["summary"]["delta_e"]["median"]
+        axis.set(title=f"{material} (floor's ΔE00 {floor:.2f})", ylabel="held-out median / floor's (log)")
         axis.legend(fontsize=8)
     figure.suptitle(f"truth recovery, {results['settings']['holdout_shots']} held-out shots\n"
                     "1: the truth on another fabric (the floor); dashed: the goal's 1.5x", fontsize=10)  # fmt: skip

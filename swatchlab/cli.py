@@ -459,7 +459,7 @@ def _render_settings(args) -> RenderSettings:
 def _fit_settings(args) -> FitSettings:
     return FitSettings(iterations=args.iterations, learning_rate=args.learning_rate,
                        parameterisation=args.parameterisation, quality=args.quality, spp=args.spp,
-                       max_width=args.max_width, seed=args.seed)  # fmt: skip
+                       max_width=args.max_width, seed=args.seed, loss=args.loss)  # fmt: skip
 
 
 def _calibrate_settings(args) -> CalibrateSettings:
@@ -946,6 +946,7 @@ def _add_render(commands, common: list) -> None:
 
 def _add_fit(commands, common: list) -> None:
     from fit.parameters import PARAMETERISATIONS
+    from fit.target_loss import LOSSES
 
     default = FitSettings()
     fit = commands.add_parser("fit", parents=common,
@@ -969,6 +970,10 @@ def _add_fit(commands, common: list) -> None:
     fit.add_argument("--max-width", type=_positive_int, default=default.max_width,
                      help=f"fit on photographs box-averaged to at most this width (default {default.max_width})")  # fmt: skip
     fit.add_argument("--seed", type=int, default=default.seed, help=f"Monte Carlo seed (default {default.seed})")
+    fit.add_argument("--loss", choices=LOSSES, default=default.loss,
+                     help="the objective: yarn-scale (both images low-passed at one yarn period, what a procedural "
+                     "fabric can match) or pixel (per-pixel, for fibers that lie where the photograph's do: traced "
+                     f"geometry, a CT scan) (default {default.loss})")  # fmt: skip
     fit.add_argument("--uncalibrated", action="store_true",
                      help="use the photographs without a colour matrix (already in render RGB)")  # fmt: skip
     fit.add_argument("--json", action="store_true", help="print one JSON object instead of tables")

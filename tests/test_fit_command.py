@@ -45,7 +45,7 @@ def fitted_session(tmp_path_factory):
     fitted = cli(workspace, "fit", "test-session", "--material", "wool", "--model", "fiber", "--iterations", "30",
                  "--learning-rate", "0.1", "--spp", "8", "--max-width", "32", "--json")  # fmt: skip
     every = cli(workspace, "fit", "test-session", "--material", "wool", "--iterations", "2", "--spp", "4",
-                "--max-width", "16")  # fmt: skip
+                "--max-width", "16", "--loss", "pixel")  # fmt: skip
     return workspace, uncalibrated, unknown, fitted, every
 
 
@@ -94,6 +94,7 @@ def test_every_model_is_fitted_and_printed_with_its_own_record(fitted_session):
         assert f"{model}: fitted" in every.stdout
     assert "sggx_sigma" in every.stdout and "albedo" in every.stdout
     assert "optimiser's final loss" in every.stdout and "held-out" in every.stdout
+    assert every.stdout.count("(pixel loss, squared relative error") == 3  # --loss pixel, for every model
     assert "a held-out loss well above the fit shots'" in every.stdout
     db = sqlite3.connect(workspace / "catalog.sqlite")
     rows = db.execute("SELECT model, parameters, history FROM fits ORDER BY id DESC LIMIT 3").fetchall()

@@ -100,7 +100,7 @@ def test_the_command_line_defaults_are_the_settings_defaults():
     names = [f.name for f in fields(RenderSettings) if f.name != "geometry_seed"]  # no option: always 0
     assert _cli_values(["render", "S"], names) == {name: getattr(render, name) for name in names}
     fit = FitSettings()
-    names = ["iterations", "learning_rate", "parameterisation", "quality", "spp", "max_width", "seed"]
+    names = ["iterations", "learning_rate", "parameterisation", "quality", "spp", "max_width", "seed", "loss"]
     assert _cli_values(["fit", "S", "--material", "M"], names) == {name: getattr(fit, name) for name in names}
     args = build_parser().parse_args(["calibrate", "S"])
     calibrate = CalibrateSettings()
@@ -113,6 +113,17 @@ def test_the_command_line_defaults_are_the_settings_defaults():
     ingest = IngestSettings()
     assert (args.demosaic, args.compression) == (ingest.demosaic, ingest.compression)
     assert args.jobs == RunOn.jobs == "auto"  # the ingest command's IngestSettings.jobs: RunOn's workers
+
+
+def test_the_fit_commands_loss_reaches_the_fit_settings_and_a_wrong_one_is_refused(capsys):
+    from swatchlab.cli import _fit_settings
+
+    assert _fit_settings(build_parser().parse_args(["fit", "S", "--material", "M"])).loss == "yarn-scale"
+    assert _fit_settings(build_parser().parse_args(["fit", "S", "--material", "M", "--loss", "pixel"])).loss == "pixel"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["fit", "S", "--material", "M", "--loss", "flip"])
+    refusal = capsys.readouterr().err
+    assert "--loss: invalid choice: 'flip'" in refusal and "yarn-scale" in refusal and "pixel" in refusal
 
 
 def test_the_demo_builds_the_stage_settings_it_always_ran_with():
