@@ -507,8 +507,7 @@ def main(argv: list[str] | None = None) -> dict:
                                                       on_model=lambda entry, m=material: keep(m, entry))  # fmt: skip
     results["wall_s"] = time.perf_counter() - started
     results["complete"] = True
-    args.out.mkdir(parents=True, exist_ok=True)
-    write_json(args.out / "results.json", results)
+    write_json(args.out / "results.json", results)  # makes --out
     plot(results, args.out / "truth_recovery.png")
     print(f"\nTruth recovery: held-out medians over {args.holdout_shots} shots ({args.fit_shots} fitted), "
           f"{args.resolution[0]}x{args.resolution[1]} px, truth {args.truth_spp} spp, fit {args.fit_iterations} steps "

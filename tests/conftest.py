@@ -149,8 +149,8 @@ def run_cli(*args: str, env: dict | None = None, cwd: Path | None = None,
     )
 
 
-# The suite's demo is `make demo`'s: the shipped captures, every model fitted in the demo's 20 steps (10 steps
-# leave cotton's held-out ΔE00 at 14.4 against 5.3 after 20: measured 17 Dec).
+# The suite's demo is `make demo`'s: the shipped captures, every model fitted in the demo's default 20 steps
+# (10 steps leave cotton's held-out ΔE00 at 14.4 against 5.3 after 20: measured 17 Dec).
 DEMO_FIT_STEPS = 20
 
 
@@ -174,8 +174,8 @@ def demo_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     """`swatchlab demo --json --no-serve` run once for the whole suite: (its workspace, the process)."""
     workspace = tmp_path_factory.mktemp("demo") / "ws"
     # The whole demo on its shipped captures, as `make demo` runs it (about 3 minutes idle)
-    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--fit-iterations",
-                     str(DEMO_FIT_STEPS), "--json", "--no-serve", timeout=900)  # fmt: skip
+    result = run_cli("demo", "--workspace", str(workspace), "--demosaic", "half", "--json", "--no-serve",
+                     timeout=900)  # fmt: skip
     return workspace, result
 
 

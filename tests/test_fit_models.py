@@ -209,7 +209,9 @@ def test_a_repeated_fit_gives_the_same_parameters_and_the_same_evaluation_render
     u2 = to_vector(second.unrounded, "rescaled")
     print("largest difference of the unrounded parameters (rescaled units):", np.abs(u1 - u2).max())
     assert np.abs(u1 - u2).max() < 1e-2 * ROUNDING_UNIT  # 1e-6: about 16 float32 ulps at 1
-    if np.array_equal(np.round(u1 / ROUNDING_UNIT), np.round(u2 / ROUNDING_UNIT)):  # no value straddles a boundary
+    units = np.round(u1 / ROUNDING_UNIT) - np.round(u2 / ROUNDING_UNIT)
+    assert np.abs(units).max() <= 1  # at most one rounding unit apart, where a value straddles a boundary
+    if not units.any():
         assert first.parameters == second.parameters
     configuration, settings = targets[0].configuration, RenderSettings("preview", spp=4)
     images = [render(configuration, "fiber", first.parameters, settings, resolution=TINY, fabric="cotton").image
