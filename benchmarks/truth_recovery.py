@@ -28,7 +28,8 @@ Per material (a fabric preset: its weave, and a truth fiber of `TRUTH_FIBERS`):
    photograph's do).
 3. Each model fitted (`fit.fitting.fit`, yarn-scale loss, from the preset's parameters, on the pipeline's
    fabric of geometry seed 0) to the fit shots, then rendered with its fitted parameters at every held-out
-   configuration (`render_backend.render.render` at `--quality` and its own spp), and scored per shot: the
+   configuration (`render_backend.render.render` at `--quality`, or `--evaluate-quality` where given: a fit at
+   preview judged at final, and its own spp), and scored per shot: the
    yarn-scale error (`compare.texture.yarn_scale_error`, at one yarn period) and the mean colour's CIEDE2000
    (`compare.metrics.delta_e_mean_colour`), over the sample region.
 
@@ -334,7 +335,8 @@ def plot(results: dict, path: Path) -> None:
         floor = results["materials"][material]["floor"]["summary"]["delta_e"]["median"]
         axis.set(title=f"{material} (floor's ΔE00 {floor:.2f})", ylabel="held-out median / floor's (log)")
         axis.legend(fontsize=8)
-    figure.suptitle(f"truth recovery, {results['settings']['holdout_shots']} held-out shots\n"
+    settings = results["settings"]
+    figure.suptitle(f"truth recovery, {settings['fit_iterations']} fit steps, {settings['holdout_shots']} held-out shots\n"
                     "1: the truth on another fabric (the floor); dashed: the goal's 1.5x", fontsize=10)  # fmt: skip
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
     figure.savefig(tmp, dpi=110)
@@ -408,9 +410,10 @@ def run_material(material: str, args, started: float, on_model=lambda entry: Non
                                f"loss {step.loss:.4g}")  # fmt: skip
 
         result = fit(targets, material, initial, settings, model=model, on_step=on_step)
-        _progress(started, f"{material} / {model}: rendering {args.holdout_shots} held-out shots at {args.quality}")
+        _progress(started, f"{material} / {model}: rendering {args.holdout_shots} held-out shots at "
+                           f"{args.evaluate_quality}")  # fmt: skip
         scenes = SceneCache()
-        evaluation = RenderSettings(args.quality, seed=EVALUATION_SEED)
+        evaluation = RenderSettings(args.evaluate_quality, seed=EVALUATION_SEED)
         held_renders = [render(c, model, result.parameters, evaluation, resolution=resolution, fabric=material,
                                scenes=scenes).image for c in configurations[held]]  # fmt: skip
         scores = _scores(photos[held], held_renders, usables[held], periods[held])
@@ -466,6 +469,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--fit-iterations", type=int, default=40)
     parser.add_argument("--fit-spp", type=int, default=16)
     parser.add_argument("--quality", default="preview", help="the fit's and the evaluation renders' quality preset")
+    parser.add_argument("--evaluate-quality", default=None,
+                        help="the evaluation renders' preset, when not --quality's: a fit at preview judged at final")  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path("benchmarks/out/truth_recovery"))
     parser.add_argument(
         "--quick", action="store_true", help="a tiny run: " + ", ".join(f"{k} {v}" for k, v in QUICK.items())
@@ -475,8 +480,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     from render_backend.quality import quality_preset
 
+    args.evaluate_quality = args.evaluate_quality or args.quality
     try:
         quality_preset(args.quality)
+        quality_preset(args.evaluate_quality)
         gonioreflectometer_layout(args.fit_shots, args.holdout_shots)
     except ValueError as error:
         parser.error(str(error))
@@ -511,7 +518,8 @@ def main(argv: list[str] | None = None) -> dict:
     plot(results, args.out / "truth_recovery.png")
     print(f"\nTruth recovery: held-out medians over {args.holdout_shots} shots ({args.fit_shots} fitted), "
           f"{args.resolution[0]}x{args.resolution[1]} px, truth {args.truth_spp} spp, fit {args.fit_iterations} steps "
-          f"at {args.fit_spp} spp, {args.quality}; x floor: over the truth on another fabric\n")  # fmt: skip
+          f"at {args.fit_spp} spp, {args.quality}, judged at {args.evaluate_quality}; x floor: over the truth on "
+          f"another fabric\n")  # fmt: skip
     print(results_table(results))
     print(f"\nwall {results['wall_s']:.0f} s; {args.out / 'results.json'}, {args.out / 'truth_recovery.png'}")
     return results

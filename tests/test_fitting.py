@@ -104,15 +104,17 @@ def test_a_fit_recovers_known_parameters_within_a_tenth_of_each_range():
     targets = synthetic_targets(TRUTH, "cotton", resolution=(32, 24), spp=256, quality=SKETCH)
     before = parameter_error(START, TRUTH)
     started = time.perf_counter()
-    result = fit(targets, "cotton", START, FitSettings(iterations=50, learning_rate=0.05, spp=16, loss="pixel", quality=SKETCH))
+    # 35 steps at 0.07: every parameter within 0.027 (measured 18 Dec), as 50 at 0.05 (0.026) in 70% of the time;
+    # 35 at 0.05 ended 0.084 off (beta_R), too close to the bound
+    result = fit(targets, "cotton", START, FitSettings(iterations=35, learning_rate=0.07, spp=16, loss="pixel", quality=SKETCH))
     after = parameter_error(result.parameters, TRUTH)
     print(f"fit: {time.perf_counter() - started:.1f} s, loss {result.losses[0]:.3f} -> {result.final_loss:.3f}")
     for slot, b, a in zip(SLOTS, before, after, strict=True):
         print(f"  {slot_label(slot):13s} error (rescaled units) {b:.3f} -> {a:.3f}")
     assert before.max() > 0.25  # the start is far from the truth
-    # At SKETCH every parameter ends within 0.035 (beta_R 0.035; measured 17 Dec; with these 256 spp targets
-    # 0.028, beta_R again, the fit 178 s of the test's 190 on the idle machine). At today's preview (every
-    # fiber, depth 12) beta_R ends 0.29-0.37 off, the others within 0.06: all those fibers hide the R lobe.
+    # At SKETCH every parameter ends within 0.03 (above; 50 steps took 178 s of the test's 190 on the idle
+    # machine, 17 Dec). At today's preview (every fiber, depth 12) beta_R ends 0.29-0.37 off, the others
+    # within 0.06: all those fibers hide the R lobe.
     assert after.max() < 0.1, dict(zip(map(slot_label, SLOTS), np.round(after, 3), strict=True))
     assert result.final_loss < result.losses[0]
 

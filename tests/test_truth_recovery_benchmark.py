@@ -170,3 +170,13 @@ def test_quick_run_end_to_end(tmp_path):
         assert result["fit_steps"] == 1
     assert (tmp_path / "truth_recovery.png").stat().st_size > 0
     assert "| cotton | fiber |" in done.stdout
+
+
+def test_the_evaluation_quality_is_the_fits_unless_named(bench, capsys):
+    assert bench.parse_args(["--quick"]).evaluate_quality == "preview"
+    assert bench.parse_args(["--quality", "final"]).evaluate_quality == "final"
+    named = bench.parse_args(["--quality", "preview", "--evaluate-quality", "final"])
+    assert (named.quality, named.evaluate_quality) == ("preview", "final")
+    with pytest.raises(SystemExit):
+        bench.parse_args(["--evaluate-quality", "best"])
+    assert "quality 'best'" in capsys.readouterr().err
