@@ -15,7 +15,7 @@ from conftest import capture, gradient_scene
 
 from catalog import Workspace
 
-# 20 kills took 109 s of a 2-worker suite (18 Dec). The runs' pattern (1 or 2 jobs, 1 or 2 kills in a row, the
+# 20 kills took 109 s of a 2-worker suite (17 Dec). The runs' pattern (1 or 2 jobs, 1 or 2 kills in a row, the
 # first at any moment or mid-work) repeats every 6 attempts, so 12 meet each twice.
 KILLS = 12
 SHOTS = 6

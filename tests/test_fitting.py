@@ -104,7 +104,7 @@ def test_a_fit_recovers_known_parameters_within_a_tenth_of_each_range():
     targets = synthetic_targets(TRUTH, "cotton", resolution=(32, 24), spp=256, quality=SKETCH)
     before = parameter_error(START, TRUTH)
     started = time.perf_counter()
-    # 35 steps at 0.07: every parameter within 0.027 (measured 18 Dec), as 50 at 0.05 (0.026) in 70% of the time;
+    # 35 steps at 0.07: every parameter within 0.027 (measured 17 Dec), as 50 at 0.05 (0.026) in 70% of the time;
     # 35 at 0.05 ended 0.084 off (beta_R), too close to the bound
     result = fit(targets, "cotton", START, FitSettings(iterations=35, learning_rate=0.07, spp=16, loss="pixel", quality=SKETCH))
     after = parameter_error(result.parameters, TRUTH)
