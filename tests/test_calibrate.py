@@ -59,6 +59,15 @@ def calibrate(workspace, shot, *extra):
     return result.returncode, json.loads(result.stdout) if result.returncode == 0 else None, result.stderr
 
 
+@pytest.fixture(scope="module")
+def nominal_report(chart_session) -> dict:
+    """One ΔE00 calibration of the nominal chart (no report file), for the tests that compare against it:
+    each calibration is a chart render and a solve (10-20 s on 2 cores)."""
+    code, report, stderr = calibrate(chart_session, "nominal.dng", "--no-report")
+    assert code == 0, stderr
+    return report
+
+
 def count_calibrations(workspace) -> int:
     return sqlite3.connect(workspace / "catalog.sqlite").execute("SELECT COUNT(*) FROM calibrations").fetchone()[0]
 
@@ -115,7 +124,7 @@ def test_nominal_chart_white_exact_and_small_delta_e(chart_session, tmp_path):
 
 
 @pytest.mark.slow
-def test_least_squares_is_selectable_and_the_summary_shows_the_constraint(chart_session):
+def test_least_squares_is_selectable_and_the_summary_shows_the_constraint(chart_session, nominal_report):
     result = run_cli("calibrate", "test-session", "--workspace", str(chart_session), "--shot", "nominal.dng",
                      "--spp", "32", "--objective", "lsq", "--no-report")  # fmt: skip
     assert result.returncode == 0, result.stderr
@@ -131,7 +140,7 @@ def test_least_squares_is_selectable_and_the_summary_shows_the_constraint(chart_
     assert not any(line.startswith("warning:") for line in result.stderr.splitlines())
     assert "report:" not in result.stdout
     # Least squares pays more for the white than the ΔE00 objective does (it minimises another error).
-    ciede = calibrate(chart_session, "nominal.dng", "--no-report")[1]
+    ciede = nominal_report
     assert ciede["delta_e"]["mean"] < report["delta_e"]["mean"]
     assert ciede["constraint_cost"] < report["constraint_cost"]
 
@@ -160,8 +169,8 @@ def test_a_tone_curved_chart_is_calibrated_with_the_constraints_cost_warned(char
 
 
 @pytest.mark.slow
-def test_dark_and_near_clipping_exposures_solve_like_the_nominal(chart_session):
-    nominal = calibrate(chart_session, "nominal.dng")[1]["delta_e"]["mean"]
+def test_dark_and_near_clipping_exposures_solve_like_the_nominal(chart_session, nominal_report):
+    nominal = nominal_report["delta_e"]["mean"]
     for shot in ("dark.dng", "bright.dng"):
         code, report, stderr = calibrate(chart_session, shot)
         assert code == 0, stderr
