@@ -28,8 +28,8 @@ Per material (a fabric preset: its weave, and a truth fiber of `TRUTH_FIBERS`):
    photograph's do).
 3. Each model fitted (`fit.fitting.fit`, yarn-scale loss, from the preset's parameters, on the pipeline's
    fabric of geometry seed 0) to the fit shots, then rendered with its fitted parameters at every held-out
-   configuration (`render_backend.render.render` at `--quality`, or `--evaluate-quality` where given: a fit at
-   preview judged at final, and its own spp), and scored per shot: the
+   configuration (`render_backend.render.render` at its own spp, at `--quality` or, where given, at
+   `--evaluate-quality`: a fit at preview judged at final), and scored per shot: the
    yarn-scale error (`compare.texture.yarn_scale_error`, at one yarn period) and the mean colour's CIEDE2000
    (`compare.metrics.delta_e_mean_colour`), over the sample region.
 
