@@ -18,7 +18,13 @@ seconds after a warm-up render of the same scene (kernels compile once):
 5. presets: for each model x material (cotton, silk) x quality preset, the
    sample region's mean radiance as a ratio to final quality's at equal spp
    (`--bias-spp`), its noise, and the preset's render time at its own spp
-   over final's at its own (`preset_bias`).
+   over final's at its own (`preset_bias`);
+6. path depth: for each model, lit from the front and from under the
+   sample, at the known parameters, at a fitted cotton's (the 40-step truth
+   recovery's: c_tt 0.85-0.94) and at the domain's bright corner (every u = 1),
+   each depth's mean over unbounded paths' (the presets' -1: Russian roulette
+   ends them) at the same spp and seeds, its noise, and its render seconds at
+   preview's voxels (`depth_bias`).
 
 Two errors: the relative RMS error per pixel (render noise and bias
 together: what a gallery shows), and the relative error of the sample region's
@@ -43,15 +49,26 @@ from pathlib import Path
 
 import numpy as np
 
+from configuration import FIBER_PARAMETER_DOMAIN
 from configuration.sample_region import sample_region_mask
 from fit.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
 from render_backend.quality import QUALITIES
 from render_backend.render import render
+from render_backend.scene_cache import SceneCache
 from render_backend.settings import RenderSettings
 
 MODELS = ("fiber", "volume-bcsdf", "microflake")
 MATERIALS = ("cotton", "silk")
-DIALS = ("spp", "density", "voxel", "demosaic", "presets")
+DIALS = ("spp", "density", "voxel", "demosaic", "presets", "depth")
+# Parameter sets where a fixed path depth shows: the bright ones keep light alive for many bounces.
+DEPTH_PARAMETERS = {
+    "known": dict(KNOWN_PARAMETERS),
+    "fitted cotton": {"c_r": (0.141, 0.140, 0.198), "beta_r_deg": 6.29, "c_tt": (0.846, 0.906, 0.943),
+                      "beta_tt_deg": 23.5, "gamma_tt_deg": 34.5},
+    "u = 1 corner": {name: ((high,) * 3 if rgb else high) for name, (_, high, rgb) in FIBER_PARAMETER_DOMAIN.items()},
+}
+DEPTH_LIGHTING = {"front-lit": (60.0, 0.0, 30.0), "back-lit": (60.0, 90.0, -40.0)}
+
 
 
 class Bench:
@@ -61,9 +78,11 @@ class Bench:
         self.region = sample_region_mask(self.configuration, self.resolution)
         self.rows: list[dict] = []
 
-    def render(self, model: str, quality, spp: int, seed: int = 0, fabric: str = "cotton"):
-        return render(self.configuration, model, dict(KNOWN_PARAMETERS), RenderSettings(quality, spp=spp, seed=seed),
-                      resolution=self.resolution, fabric=fabric)  # fmt: skip
+    def render(self, model: str, quality, spp: int, seed: int = 0, fabric: str = "cotton", configuration=None,
+               parameters=None, scenes=None):  # fmt: skip
+        return render(configuration or self.configuration, model, dict(parameters or KNOWN_PARAMETERS),
+                      RenderSettings(quality, spp=spp, seed=seed), resolution=self.resolution, fabric=fabric,
+                      scenes=scenes)  # fmt: skip
 
     def timed(self, model: str, quality, spp: int, fabric: str = "cotton"):
         """(result, seconds) after a warm-up render of the same scene at 2 spp."""
@@ -192,12 +211,53 @@ def preset_bias(bench: Bench, spp: int, models=MODELS, materials=MATERIALS, seed
                                  abs(ratios[0] - ratios[1]) / 2, timings[name], timings[name] / timings["final"])  # fmt: skip
 
 
+def depth_bias(bench: Bench, spp: int, models=MODELS, depths=(6, 12, 24, 64), seeds: tuple[int, int] = (0, 1)) -> None:
+    """Per model x parameter set x lighting: each fixed path depth's sample-region mean over unbounded paths'
+    (preview's dials otherwise), both at `spp` and the same two seeds (common random numbers: the paths agree
+    up to the shorter depth), the ratio's noise (half the seeds' spread) and each depth's seconds at `spp`
+    (the median of the seeds', each on its scene built by a warm-up render: the samples' time)."""
+    preview = QUALITIES["preview"]
+    scenes = SceneCache()
+    for model in models:
+        for lighting, angles in DEPTH_LIGHTING.items():
+            configuration = apparatus_configuration(*angles)
+            region = sample_region_mask(configuration, bench.resolution)
+            for label, parameters in DEPTH_PARAMETERS.items():
+                means, seconds = {}, {}
+                for depth in (*depths, -1):
+                    quality = replace(preview, name=f"depth {depth}", max_depth=depth)
+                    bench.render(model, quality, 2, 99, configuration=configuration, parameters=parameters,
+                                 scenes=scenes)  # fmt: skip
+                    results = [bench.render(model, quality, spp, seed, configuration=configuration,
+                                            parameters=parameters, scenes=scenes) for seed in seeds]  # fmt: skip
+                    means[depth] = [float(r.image[region].astype(np.float64).mean()) for r in results]
+                    seconds[depth] = statistics.median(r.seconds for r in results)
+                for depth in (*depths, -1):
+                    ratios = [m / u for m, u in zip(means[depth], means[-1], strict=True)]
+                    row = {"dial": "depth", "model": model, "lighting": lighting, "parameters": label,
+                           "setting": "unbounded" if depth == -1 else str(depth), "spp": spp,
+                           "ratio": float(np.mean(ratios)), "noise": abs(ratios[0] - ratios[1]) / 2,
+                           "seconds": seconds[depth], "time_ratio": seconds[depth] / seconds[-1]}  # fmt: skip
+                    bench.rows.append(row)
+                    print(f"depth      {model:13s} {lighting:9s} {label:14s} {row['setting']:>9s}  mean / unbounded "
+                          f"{row['ratio']:.4f} +- {row['noise']:.4f}  {row['seconds']:6.2f} s, "
+                          f"x{row['time_ratio']:.2f} of unbounded's", flush=True)  # fmt: skip
+
+
+def depth_table(rows: list[dict]) -> str:
+    lines = ["| model | lighting | parameters | path depth | mean / unbounded's | its noise (2 seeds) | seconds | "
+             "time / unbounded's |", "| --- | --- | --- | --- | ---: | ---: | ---: | ---: |"]  # fmt: skip
+    lines += [f"| {r['model']} | {r['lighting']} | {r['parameters']} | {r['setting']} | {r['ratio']:.4f} | "
+              f"{r['noise']:.4f} | {r['seconds']:.3g} | {r['time_ratio']:.2f} |" for r in rows if r["dial"] == "depth"]  # fmt: skip
+    return "\n".join(lines)
+
+
 def table(rows: list[dict]) -> str:
     lines = ["| dial | model | setting | spp | relative RMS error | error of the mean | seconds |",
              "| --- | --- | --- | ---: | ---: | ---: | ---: |"]  # fmt: skip
     lines += [f"| {r['dial']} | {r['model']} | {r['setting']} | {r['spp'] or ''} | {r['error']:.4f} | "
               f"{'' if math.isnan(r['bias']) else format(r['bias'], '+.4f')} | {r['seconds']:.3g} |"
-              for r in rows if r["dial"] != "presets"]  # fmt: skip
+              for r in rows if r["dial"] not in ("presets", "depth")]  # fmt: skip
     return "\n".join(lines)
 
 
@@ -278,7 +338,8 @@ def main() -> None:
     measures = {"spp": lambda: spp_curves(bench, args.spp), "density": lambda: density_curve(bench, args.dial_spp),
                 "voxel": lambda: voxel_curves(bench, args.dial_spp), "demosaic": lambda: demosaic_dial(bench),
                 "presets": lambda: preset_bias(bench, args.bias_spp, args.models, args.materials,
-                                                    time_divisor=args.time_divisor)}  # fmt: skip
+                                                    time_divisor=args.time_divisor),
+                "depth": lambda: depth_bias(bench, args.bias_spp, args.models)}  # fmt: skip
     for dial in args.dials:
         measures[dial]()
     saved = args.out / "trade_curves.json"
@@ -287,7 +348,7 @@ def main() -> None:
         bench.rows = sorted(kept + bench.rows, key=lambda row: DIALS.index(row["dial"]))
     saved.write_text(json.dumps(bench.rows, indent=1))
     cores = os.cpu_count() or 1
-    text = table(bench.rows) + "\n\n" + preset_table(bench.rows, args.bias_spp)
+    text = table(bench.rows) + "\n\n" + preset_table(bench.rows, args.bias_spp) + "\n\n" + depth_table(bench.rows)
     header = (f"Trade curves, {bench.resolution[0]}x{bench.resolution[1]}, {cores} cores "
               f"(this run: {', '.join(args.dials)}, {time.perf_counter() - started:.0f} s)\n\n")  # fmt: skip
     (args.out / "trade_curves.md").write_text(header + text + "\n")

@@ -9,8 +9,14 @@ radiance within 3% of final quality's at equal samples per pixel (measured in
 - fiber density is 1 in every preset: keeping a quarter of the fibers and
   widening them by 4 (the old preview) rendered cotton x1.46 as bright as
   all of them, widening by 2 x1.12, not widening x0.90;
-- path depth 12 keeps the fiber model within 1% of depth 24 (depth 6: x0.90),
-  Volume/BCSDF within 1.1%, Volume/microflake within 0.2%;
+- path depth is unbounded in every preset (-1: Mitsuba's Russian roulette,
+  from depth 5, ends paths without bias). A fixed depth is a bias that grows
+  with the albedo: depth 12 kept the known parameters within 0.6% of depth 24,
+  but rendered the fiber model at a fitted cotton's parameters (c_tt 0.85-0.94)
+  x0.88 of unbounded front-lit and at the domain's bright corner (every u = 1)
+  x0.66 back-lit; depth 24 x0.99 and x0.87; the volume models alike (x0.78 at
+  12 for Volume/microflake's corner). Unbounded paths cost what depth 12 did,
+  within the machine's noise (`benchmarks/trade_curves.py --dials depth`);
 - the volume models' voxel size and optical-depth cap still move their answer
   (100 um voxels: microflake x1.22 of 25 um; a cap of 4 instead of 8 at
   25 um: Volume/BCSDF x0.96). Sharing final's (25 um, 8) would hold the bound
@@ -28,7 +34,8 @@ class Quality:
     """A point on the speed/accuracy curve: samples per pixel, path depth, share of fibers kept, and the
     volume models' voxel size and densest voxel (optical depth across one voxel; denser ones are capped:
     they are opaque either way, and Mitsuba's media take one majorant, the densest voxel's, for the
-    whole grid). Benchmarks move single dials with `dataclasses.replace`."""
+    whole grid). `max_depth` -1 is unbounded (Russian roulette ends paths). Benchmarks move single dials
+    with `dataclasses.replace`."""
 
     name: str
     spp: int
@@ -37,13 +44,17 @@ class Quality:
     voxel_size_m: float
     max_voxel_optical_depth: float | None
 
+    def __post_init__(self) -> None:
+        if self.max_depth != -1 and self.max_depth < 1:
+            raise ValueError(f"quality {self.name!r}: max_depth {self.max_depth}: expected -1 (unbounded) or at least 1")
+
 
 QUALITIES: dict[str, Quality] = {
     q.name: q
     for q in (
-        Quality("preview", spp=16, max_depth=12, fiber_density=1.0, voxel_size_m=100e-6, max_voxel_optical_depth=2.0),
-        Quality("standard", spp=64, max_depth=12, fiber_density=1.0, voxel_size_m=50e-6, max_voxel_optical_depth=4.0),
-        Quality("final", spp=256, max_depth=24, fiber_density=1.0, voxel_size_m=25e-6, max_voxel_optical_depth=8.0),
+        Quality("preview", spp=16, max_depth=-1, fiber_density=1.0, voxel_size_m=100e-6, max_voxel_optical_depth=2.0),
+        Quality("standard", spp=64, max_depth=-1, fiber_density=1.0, voxel_size_m=50e-6, max_voxel_optical_depth=4.0),
+        Quality("final", spp=256, max_depth=-1, fiber_density=1.0, voxel_size_m=25e-6, max_voxel_optical_depth=8.0),
     )
 }
 

@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sampler", choices=SAMPLERS, default=default.sampler,
                         help=f"Mitsuba's sampler (default {default.sampler})")  # fmt: skip
     parser.add_argument("--depth", type=int, default=default.max_depth,
-                        help=f"path depth (default {default.max_depth})")  # fmt: skip
+                        help=f"path depth, -1 unbounded (default {default.max_depth})")  # fmt: skip
     parser.add_argument("--seed", type=int, default=default.seed, help="the first render's Monte Carlo seed")
     parser.add_argument("--raw-size", type=_size, default=RAW_SIZE, metavar="WxH",
                         help=f"photosites (default {RAW_SIZE[1]}x{RAW_SIZE[0]}, the demo's)")  # fmt: skip

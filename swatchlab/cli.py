@@ -855,7 +855,7 @@ def _render_options(model: str, quality: str) -> argparse.ArgumentParser:
                          help=f"the appearance model (default {model}): "
                          + "; ".join(m.description for m in MODELS.values()) + "; all: every one")  # fmt: skip
     options.add_argument("--quality", choices=tuple(QUALITIES), default=quality,
-                         help=f"spp, path depth, voxel size, optical-depth cap (default {quality})")  # fmt: skip
+                         help=f"spp and the volume models' voxel size and optical-depth cap (default {quality})")  # fmt: skip
     options.add_argument("--spp", type=_render_spp, default=default.spp,
                          help="samples per pixel, at least 2 (overrides --quality)")  # fmt: skip
     options.add_argument("--seed", type=int, default=default.seed,
@@ -963,7 +963,7 @@ def _add_fit(commands, common: list) -> None:
                      help="optimise r_p(value) (the rescaling of Khungurn et al. 2015, supplementary Section 3) or the raw values "
                      f"(default {default.parameterisation})")  # fmt: skip
     fit.add_argument("--quality", choices=tuple(QUALITIES), default=default.preset.name,
-                     help="path depth and voxel size of the fit's and the evaluation's renders "
+                     help="the volume models' voxel size and optical-depth cap in the fit's and the evaluation's renders "
                      f"(default {default.preset.name})")  # fmt: skip
     fit.add_argument("--spp", type=_positive_int, default=default.spp,
                      help=f"samples per pixel of each fit step (default {default.spp})")  # fmt: skip

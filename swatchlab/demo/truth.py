@@ -82,7 +82,8 @@ PASS_SEED_STRIDE = 65_537
 
 @dataclass(frozen=True)
 class TruthSettings:
-    """How the truth photographs render: samples per pixel, Mitsuba's sampler, path depth and the depth where
+    """How the truth photographs render: samples per pixel, Mitsuba's sampler, path depth (-1, the default:
+    unbounded, as light is; a fixed depth darkens these fabrics, 12 by about a fifth) and the depth where
     Russian roulette starts (Mitsuba's default 5; at `max_depth` or more, none), spectral (through
     the camera's sensitivities) or RGB (a noise and time lever for benchmarks: not the camera's colours), the
     Monte Carlo `seed` (shot k renders at seed + k) and the fabric's `geometry_seed`. The sample lies shifted
@@ -91,7 +92,7 @@ class TruthSettings:
 
     spp: int = 32
     sampler: str = "independent"
-    max_depth: int = 12
+    max_depth: int = -1
     rr_depth: int = 5
     spectral: bool = True
     seed: int = 0
@@ -103,8 +104,9 @@ class TruthSettings:
             raise ValueError(f"truth spp {self.spp}: expected at least 1")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"truth sampler {self.sampler!r}: expected one of {', '.join(SAMPLERS)}")
-        if self.max_depth < 2:
-            raise ValueError(f"truth max_depth {self.max_depth}: expected at least 2 (light reflected once)")
+        if self.max_depth != -1 and self.max_depth < 2:
+            raise ValueError(f"truth max_depth {self.max_depth}: expected -1 (unbounded) or at least 2 (light "
+                             "reflected once)")  # fmt: skip
         if self.rr_depth < 1:
             raise ValueError(f"truth rr_depth {self.rr_depth}: expected at least 1")
 
