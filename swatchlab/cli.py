@@ -79,6 +79,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 JOBS_AUTO = "auto"  # --jobs's default: as many as the usable cores
+# The demo fits in 20 steps, so it steps twice as far as the fit command's 40 (Adam's travel is at most the rate
+# times the steps). Measured on the demo's cotton, one run each (17 Dec, night): held-out mean-colour ΔE00 at
+# 0.05 / 0.1 / 0.15: fiber 9.57 / 4.61 / 8.05; Volume/BCSDF 8.91 / 6.45; Volume/microflake 1.28 / 2.72.
+DEMO_FIT_LEARNING_RATE = 0.1
 
 
 def usable_cores() -> int:
@@ -614,7 +618,8 @@ class DemoSettings:
             calibrate=CalibrateSettings(spp=32, report=args.report),
             fit_material=None if args.fit_material == "none" else args.fit_material,
             fit_models=MODEL_NAMES if args.model == "all" else (args.model,),
-            fit=FitSettings(iterations=args.fit_iterations, spp=8, max_width=48, quality=args.quality, seed=args.seed),
+            fit=FitSettings(iterations=args.fit_iterations, learning_rate=args.fit_learning_rate, spp=8, max_width=48,
+                            quality=args.quality, seed=args.seed),
             render=_render_settings(args),
             compare=CompareSettings(),
         )
@@ -893,6 +898,9 @@ def _add_demo(commands, common: list) -> None:
                       help="the material the demo fits before rendering, with each model it renders (--model;"
                            " default cotton; none: no fit)")  # fmt: skip
     demo.add_argument("--fit-iterations", type=_positive_int, default=20, help="the demo fit's steps (default 20)")
+    demo.add_argument("--fit-learning-rate", type=_positive_float, default=DEMO_FIT_LEARNING_RATE,
+                      help="Adam's step of the demo fit, in rescaled units (default "
+                           f"{DEMO_FIT_LEARNING_RATE}: twice the fit command's, for its 20 steps)")  # fmt: skip
     demo.add_argument("--host", default="127.0.0.1",
                       help="the gallery's address (default 127.0.0.1: this machine only)")  # fmt: skip
     demo.add_argument("--port", type=_port, default=8000, help="the gallery's port (default 8000)")

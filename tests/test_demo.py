@@ -213,7 +213,7 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
         (m, s) for m in ("silk", "cotton") for s in ("fit", "holdout")
     }
     # The photographs are the truth model's, not any model's: no comparison is near exact. The fitted
-    # material's colour is much closer than the unfitted one's (fiber model, held out: 5.3 against 12.2).
+    # material's colour is much closer than the unfitted one's (fiber model, held out: 4.8 against 12.6).
     assert min(c["rmse"] for c in comparisons) > 0.05
     colour = {(a["material"], a["model"], a["split"]): a["delta_e"] for a in stages["compare"]["aggregates"]}
     assert colour["cotton", "fiber", "holdout"] < 0.5 * colour["silk", "fiber", "holdout"]
@@ -273,6 +273,8 @@ def test_the_shipped_captures_are_this_codes_session_and_ingest(tmp_path):
     assert set(settings["photos"]) == {file for file, *_ in demo_session.SAMPLE_SHOTS}
     for photo in settings["photos"].values():
         assert 0 < photo["render_noise"] < 1 and photo["weave_period_px"] > 0
+    # Light is not cut at any bounce: a fixed depth darkens these fabrics (12: by about a fifth).
+    assert {truth["max_depth"] for truth in settings["truth"].values()} == {TruthSettings().max_depth} == {-1}
     result = run_cli("ingest", str(folder), "--workspace", str(tmp_path / "ws"), "--demosaic", "half", "--json")
     assert result.returncode == 0, result.stderr
     assert {shot["status"] for shot in json.loads(result.stdout)["shots"]} == {"ingested"}
