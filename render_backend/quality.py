@@ -14,7 +14,7 @@ radiance within 3% of final quality's at equal samples per pixel (measured in
   with the albedo: depth 12 kept the known parameters within 0.6% of depth 24,
   but rendered the fiber model at a fitted cotton's parameters (c_tt 0.85-0.94)
   x0.88 of unbounded front-lit and at the domain's bright corner (every u = 1)
-  x0.66 back-lit; depth 24 x0.99 and x0.87; the volume models alike (x0.78 at
+  x0.66 back-lit; depth 24 x0.99 and x0.87; the volume models alike (x0.76 at
   12 for Volume/microflake's corner). Unbounded paths cost what depth 12 did,
   within the machine's noise (`benchmarks/trade_curves.py --dials depth`);
 - the volume models' voxel size and optical-depth cap still move their answer

@@ -82,7 +82,8 @@ def test_every_preset_keeps_the_fiber_models_mean_radiance_within_3_percent_of_f
 @pytest.mark.parametrize("model", ["volume-bcsdf", "microflake"])
 def test_no_presets_path_depth_moves_a_volume_models_mean_at_the_bright_corner(model, lighting):
     """Each preset's path depth, at preview's voxels, against paths 256 bounces long (16 x 12, 16 spp: the
-    depth's bias does not need the pixels). Depth 12 rendered Volume/microflake's corner x0.78 back-lit."""
+    depth's bias does not need the pixels). Depth 12 rendered Volume/microflake's corner x0.76 back-lit (64 x 48,
+    `trade_curves.py --dials depth`), and x0.79-0.80 in this test."""
     configuration = apparatus_configuration(*CONFIGURATIONS[lighting])
     preview, corner, scenes = QUALITIES["preview"], PARAMETERS["u = 1 corner"], SceneCache()
     small = {"resolution": (16, 12), "spp": 16}
