@@ -7,8 +7,10 @@ value, each weight is close to the albedo and long paths stay tame; where it doe
 over the bounces that unbounded paths keep, and a few paths carry fireflies (the demo's cotton_03 at its fit,
 160 x 120, 16 spp: the median per-pixel noise 0.30 of the mean at depth 12 and unbounded alike, the largest
 pixel difference 8.4 against 282 times the mean). For incident directions uniform over the front hemisphere,
-prints per parameter set the mean weight per channel (the albedo, up to the sampling's noise), and the
-quantiles of each sample's largest channel weight and the share above 1.
+prints per parameter set the mean weight per channel (the albedo, up to the sampling's noise), the second
+moment of the green channel's weight over its mean squared (what compounds: a path's throughput has E[w^2] per
+bounce; 1 for sampling that follows the value exactly), and the quantiles of each sample's largest channel
+weight and the share above 1.
 """
 
 from __future__ import annotations
@@ -60,14 +62,16 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=1 << 20)
     args = parser.parse_args()
     mi = load_mitsuba()
-    print("| parameters | mean weight (r, g, b) | p50 | p99 | p99.99 | max | share > 1 |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
+    print("| parameters | mean weight (r, g, b) | E[w^2] / E[w]^2 (g) | p50 | p99 | p99.99 | max | share > 1 |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for label, parameters in PARAMETER_SETS.items():
         weights = sample_weights(mi, parameters, args.samples)
         largest = weights.max(axis=1)
         mean = ", ".join(f"{v:.3f}" for v in weights.mean(axis=0))
         quantiles = " | ".join(f"{np.quantile(largest, q):.2f}" for q in (0.5, 0.99, 0.9999))
-        print(f"| {label} | {mean} | {quantiles} | {largest.max():.2f} | {np.mean(largest > 1):.3f} |", flush=True)
+        moment = np.mean(weights[:, 1] ** 2) / np.mean(weights[:, 1]) ** 2
+        print(f"| {label} | {mean} | {moment:.3f} | {quantiles} | {largest.max():.2f} | {np.mean(largest > 1):.3f} |",
+              flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

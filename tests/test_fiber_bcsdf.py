@@ -45,6 +45,9 @@ CHI2_CASES = [
     ({"c_r": 0.8, "beta_r_deg": 10.0, "c_tt": 0.2, "beta_tt_deg": 10.0, "gamma_tt_deg": 10.0}, -50.0),
     ({"c_r": 0.05, "beta_r_deg": 3.0, "c_tt": 0.9, "beta_tt_deg": 45.0, "gamma_tt_deg": 45.0}, 0.0),
     ({"c_r": 0.5, "beta_r_deg": 8.0, "c_tt": 0.5, "beta_tt_deg": 30.0, "gamma_tt_deg": 5.0}, 75.0),
+    # near grazing, where the two tries reshape the Gaussian most (the value's mass far from its centre);
+    # at 86 degrees this narrow lobe fails chi-square with either sampler (p 1e-6; not yet understood)
+    ({"c_r": 0.9, "beta_r_deg": 3.0, "c_tt": 0.9, "beta_tt_deg": 45.0, "gamma_tt_deg": 45.0}, 83.0),
 ]
 
 
@@ -188,3 +191,30 @@ def test_parameters_outside_the_domain_are_refused(mi):
         plugin(mi, beta_tt_deg=5.0)
     with pytest.raises(Exception, match=r"c_r .* is outside its domain"):
         plugin(mi, c_r=[0.1, 0.2, 1.2])
+
+
+def test_the_sample_weights_follow_the_value_closely_enough_for_long_paths(mi):
+    """A path's throughput multiplies its bounces' weights, so their second moment over their mean squared
+    compounds (1 for sampling that follows the value exactly). Theta drawn from the Gaussian alone left it at
+    1.14-1.28 (the demo's cotton fit: 1.278, so x134 over 20 bounces; `benchmarks/bcsdf_sample_weights.py`);
+    the two tries leave 1.08. Incident directions uniform over the front hemisphere, 2^18 samples."""
+    import drjit as dr
+
+    n = 1 << 18
+    rng = np.random.default_rng(5)
+    cases = [dict(c_r=[0.077, 0.124, 0.257], beta_r_deg=5.97, c_tt=[0.827, 0.905, 0.945], beta_tt_deg=35.95,
+                  gamma_tt_deg=44.18),
+             {name: high for name, (_, high, _) in FIBER_PARAMETER_DOMAIN.items()}]  # fmt: skip
+    for params in cases:
+        bsdf = plugin(mi, **params)
+        directions = rng.normal(size=(n, 3))
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        directions[:, 2] = np.abs(directions[:, 2])
+        si = dr.zeros(mi.SurfaceInteraction3f, n)
+        si.wi = mi.Vector3f(*directions.T)
+        u = rng.random((3, n))
+        _, weight = bsdf.sample(mi.BSDFContext(), si, mi.Float(u[0]), mi.Point2f(u[1], u[2]))
+        green = np.array(weight)[1]
+        moment = np.mean(green**2) / np.mean(green) ** 2
+        print(params, f"second moment / mean^2 {moment:.3f}")
+        assert moment < 1.11, f"{params}: the weights' second moment is {moment:.3f} x their mean squared"

@@ -12,7 +12,7 @@ import math
 
 from configuration import FIBER_PARAMETER_DOMAIN
 from configuration.vocabulary import REC709_LUMINANCE
-from render_backend.plugins.normalized_gaussian import gaussian_drjit, normalization_and_mass_drjit
+from render_backend.plugins.normalized_gaussian import Q_COEFFICIENTS, gaussian_drjit, normalization_and_mass_drjit
 from render_backend.plugins.registration import dr, mi
 
 _HALF_PI = math.pi / 2
@@ -25,6 +25,25 @@ DEFAULTS = {"c_r": 0.1, "beta_r_deg": 5.0, "c_tt": 0.5, "beta_tt_deg": 20.0, "ga
 def _luminance(c):
     red, green, blue = REC709_LUMINANCE
     return red * c[0] + green * c[1] + blue * c[2]
+
+
+def _acceptance(theta):
+    """Q(theta) / Q(0) in [0, 1]: the chance that a theta drawn from the lobe's Gaussian is kept on the first
+    try. Q (the normalisation's polynomial, >= cos^2) is even and largest at 0."""
+    t2 = theta * theta
+    even = Q_COEFFICIENTS[::2]
+    q = even[-1]
+    for coefficient in reversed(even[:-1]):
+        q = dr.fma(q, t2, coefficient)
+    return dr.clip(q / Q_COEFFICIENTS[0], 0.0, 1.0)
+
+
+def _theta_density(theta_o, gaussian, norm, mass):
+    """The density in theta that `_sample_local` draws from, for one lobe: the truncated Gaussian g / mass
+    reshaped by two tries, times a(theta) + 1 - A, where a is the first try's acceptance and A = G / (mass Q(0))
+    its mean (G integrates g Q: `normalization_and_mass`)."""
+    mean_acceptance = dr.clip(norm / dr.maximum(mass * Q_COEFFICIENTS[0], 1e-30), 0.0, 1.0)
+    return gaussian / dr.maximum(mass, 1e-30) * (_acceptance(theta_o) + 1.0 - mean_acceptance)
 
 
 def _wrap(angle):
@@ -90,8 +109,8 @@ class FiberLobes:
         weight_r, weight_tt = self._lobe_weights()
         value = (weight_r * (g_r * n_r / norm_r) + weight_tt * (g_tt * n_tt / norm_tt)) * cos_theta_o
         p_r = self._lobe_probability()
-        density_r = g_r * n_r / dr.maximum(mass_r, 1e-30)
-        density_tt = g_tt * n_tt / dr.maximum(mass_tt, 1e-30)
+        density_r = _theta_density(theta_o, g_r, norm_r, mass_r) * n_r
+        density_tt = _theta_density(theta_o, g_tt, norm_tt, mass_tt) * n_tt
         pdf = (p_r * density_r + (1.0 - p_r) * density_tt) / dr.maximum(cos_theta_o, 1e-7)
         # A degenerate curve frame (a zero-length segment) gives no direction: contribute nothing.
         valid = dr.all(dr.isfinite(value)) & dr.isfinite(pdf)
@@ -111,14 +130,30 @@ class FiberLobes:
 
     def _sample_local(self, wi, sample1, sample2):
         """(wo, value, pdf) in the fiber's local frame (axis +y): the lobe by its luminance, theta by the
-        truncated Gaussian's inverse CDF, phi by the lobe's exact inverse CDF."""
+        truncated Gaussian's inverse CDF in up to two tries, phi by the lobe's exact inverse CDF.
+
+        The value goes as g cos^2 in theta, the Gaussian alone as g, and near grazing incidence the value's
+        mass moves from the Gaussian's centre toward theta = 0: drawn from g alone, the sample weights' second
+        moment over their mean squared was 1.14-1.28 (`benchmarks/bcsdf_sample_weights.py`), which a long path
+        multiplies (over 20 bounces, x134 at the demo's cotton fit). So the first theta is kept with
+        probability a(theta) = Q(theta) / Q(0) (Q >= cos^2, the normalisation's polynomial), else a second one
+        is drawn and kept: density g~ (a + 1 - A), A the mean of a, in closed form from G and the mass
+        (`_theta_density`); the moment is then 1.08. The lobe choice's uniform, rescaled, decides; when it
+        rejects, its rescaled remainder (uniform, and independent of the first theta) draws the second."""
         theta_i, _, phi_i = self._angles(wi)
         beta_r, beta_tt, gamma_tt = self._widths()
         terms = self._lobe_terms(theta_i)
-        choose_r = sample1 < self._lobe_probability()
+        p_r = self._lobe_probability()
+        choose_r = sample1 < p_r
+        decide = dr.select(choose_r, sample1 / dr.maximum(p_r, 1e-30),
+                           (sample1 - p_r) / dr.maximum(1.0 - p_r, 1e-30))  # fmt: skip
+        decide = dr.clip(decide, 0.0, 1.0 - 1e-7)
         beta = dr.select(choose_r, beta_r, beta_tt)
         mass = dr.select(choose_r, terms[0][1], terms[1][1])
-        theta_o = self._sample_theta(sample2.x, -theta_i, beta, mass)
+        first = self._sample_theta(sample2.x, -theta_i, beta, mass)
+        keep = _acceptance(first)
+        again = dr.clip((decide - keep) / dr.maximum(1.0 - keep, 1e-30), 0.0, 1.0 - 1e-7)
+        theta_o = dr.select(decide < keep, first, self._sample_theta(again, -theta_i, beta, mass))
         delta_r = 2.0 * dr.asin(dr.clip(2.0 * sample2.y - 1.0, -1.0, 1.0))
         spread = dr.erf(math.pi / (_SQRT2 * gamma_tt))
         delta_tt = math.pi + _SQRT2 * gamma_tt * dr.erfinv(
