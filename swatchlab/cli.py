@@ -81,7 +81,8 @@ class _Parser(argparse.ArgumentParser):
 JOBS_AUTO = "auto"  # --jobs's default: as many as the usable cores
 # The demo fits in 20 steps, so it steps twice as far as the fit command's 40 (Adam's travel is at most the rate
 # times the steps). Measured on the demo's cotton, one run each (17 Dec, night): held-out mean-colour ΔE00 at
-# 0.05 / 0.1 / 0.15: fiber 9.57 / 4.61 / 8.05; Volume/BCSDF 8.91 / 6.45; Volume/microflake 1.28 / 2.72.
+# 0.05 / 0.1 / 0.15: fiber 9.57 / 4.61 / 8.05; Volume/BCSDF 8.91 / 6.45; Volume/microflake 1.28 / 2.72 (before the
+# fiber BCSDF's two-try sampling; with it, `make demo` at 0.1: 5.18 / 6.43 / 2.77).
 DEMO_FIT_LEARNING_RATE = 0.1
 
 

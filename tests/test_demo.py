@@ -213,7 +213,7 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
         (m, s) for m in ("silk", "cotton") for s in ("fit", "holdout")
     }
     # The photographs are the truth model's, not any model's: no comparison is near exact. The fitted
-    # material's colour is much closer than the unfitted one's (fiber model, held out: 4.8 against 12.6).
+    # material's colour is much closer than the unfitted one's (fiber model, held out: 5.2 against 12.6).
     assert min(c["rmse"] for c in comparisons) > 0.05
     colour = {(a["material"], a["model"], a["split"]): a["delta_e"] for a in stages["compare"]["aggregates"]}
     assert colour["cotton", "fiber", "holdout"] < 0.5 * colour["silk", "fiber", "holdout"]
