@@ -19,6 +19,7 @@ import argparse
 
 import numpy as np
 
+from configuration import fiber_domain_corner
 from fit.synthetic_targets import KNOWN_PARAMETERS
 from render_backend.mitsuba_setup import load_mitsuba
 
@@ -27,8 +28,7 @@ PARAMETER_SETS = {
     "known": dict(KNOWN_PARAMETERS),
     "demo's cotton fit (17 Dec)": {"c_r": (0.077, 0.124, 0.257), "beta_r_deg": 5.97, "c_tt": (0.827, 0.905, 0.945),
                                    "beta_tt_deg": 35.95, "gamma_tt_deg": 44.18},
-    "u = 1 corner": {"c_r": (0.999,) * 3, "beta_r_deg": 10.0, "c_tt": (0.999,) * 3, "beta_tt_deg": 45.0,
-                     "gamma_tt_deg": 45.0},
+    "u = 1 corner": fiber_domain_corner(),
 }
 # fmt: on
 

@@ -49,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from configuration import FIBER_PARAMETER_DOMAIN
+from configuration import fiber_domain_corner
 from configuration.sample_region import sample_region_mask
 from fit.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
 from render_backend.quality import QUALITIES
@@ -65,10 +65,9 @@ DEPTH_PARAMETERS = {
     "known": dict(KNOWN_PARAMETERS),
     "fitted cotton": {"c_r": (0.141, 0.140, 0.198), "beta_r_deg": 6.29, "c_tt": (0.846, 0.906, 0.943),
                       "beta_tt_deg": 23.5, "gamma_tt_deg": 34.5},
-    "u = 1 corner": {name: ((high,) * 3 if rgb else high) for name, (_, high, rgb) in FIBER_PARAMETER_DOMAIN.items()},
+    "u = 1 corner": fiber_domain_corner(),
 }
 DEPTH_LIGHTING = {"front-lit": (60.0, 0.0, 30.0), "back-lit": (60.0, 90.0, -40.0)}
-
 
 
 class Bench:

@@ -17,6 +17,7 @@ from configuration.materials import (
     FIBER_PARAMETER_DOMAIN,
     MATERIAL_PRESETS,
     MaterialSpec,
+    fiber_domain_corner,
     parameters_as_lists,
 )
 
@@ -31,5 +32,6 @@ __all__ = [
     "MaterialSpec",
     "SamplePlacement",
     "Spectrum",
+    "fiber_domain_corner",
     "parameters_as_lists",
 ]

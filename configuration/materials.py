@@ -20,6 +20,13 @@ FIBER_PARAMETER_DOMAIN: dict[str, tuple[float, float, bool]] = {
 }
 
 
+def fiber_domain_corner(upper: bool = True) -> dict:
+    """Every fiber parameter at its domain's upper (or lower) end, RGB ones as triples: the brightest (or
+    darkest) fiber a fit can reach, where path depth and sampling are tested hardest."""
+    return {name: ((high if upper else low,) * 3 if rgb else (high if upper else low))
+            for name, (low, high, rgb) in FIBER_PARAMETER_DOMAIN.items()}  # fmt: skip
+
+
 @dataclass(frozen=True)
 class MaterialSpec:
     """A material of a session: a preset name, a traced-fiber geometry file, or a CT scan (density and

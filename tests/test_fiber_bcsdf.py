@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from configuration import FIBER_PARAMETER_DOMAIN
+from configuration import FIBER_PARAMETER_DOMAIN, fiber_domain_corner
 from render_backend.plugins.normalized_gaussian import normalized_gaussian
 
 
@@ -204,7 +204,7 @@ def test_the_sample_weights_follow_the_value_closely_enough_for_long_paths(mi):
     rng = np.random.default_rng(5)
     cases = [dict(c_r=[0.077, 0.124, 0.257], beta_r_deg=5.97, c_tt=[0.827, 0.905, 0.945], beta_tt_deg=35.95,
                   gamma_tt_deg=44.18),
-             {name: high for name, (_, high, _) in FIBER_PARAMETER_DOMAIN.items()}]  # fmt: skip
+             fiber_domain_corner()]  # fmt: skip
     for params in cases:
         bsdf = plugin(mi, **params)
         directions = rng.normal(size=(n, 3))

@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from configuration import FIBER_PARAMETER_DOMAIN
+from configuration import fiber_domain_corner
 from configuration.sample_region import sample_region_mask
 from fit.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
 from render_backend.quality import QUALITIES
@@ -34,7 +34,7 @@ BOUND = 0.03
 CONFIGURATIONS = {"front-lit": (60.0, 0.0, 30.0), "back-lit": (60.0, 90.0, -40.0)}
 PARAMETERS = {
     "known": dict(KNOWN_PARAMETERS),
-    "u = 1 corner": {name: ((high,) * 3 if rgb else high) for name, (_, high, rgb) in FIBER_PARAMETER_DOMAIN.items()},
+    "u = 1 corner": fiber_domain_corner(),
 }
 
 

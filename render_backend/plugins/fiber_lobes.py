@@ -38,12 +38,12 @@ def _acceptance(theta):
     return dr.clip(q / Q_COEFFICIENTS[0], 0.0, 1.0)
 
 
-def _theta_density(theta_o, gaussian, norm, mass):
+def _theta_density(acceptance, gaussian, norm, mass):
     """The density in theta that `_sample_local` draws from, for one lobe: the truncated Gaussian g / mass
-    reshaped by two tries, times a(theta) + 1 - A, where a is the first try's acceptance and A = G / (mass Q(0))
-    its mean (G integrates g Q: `normalization_and_mass`)."""
+    reshaped by two tries, times a(theta) + 1 - A, where a = `acceptance` is the first try's chance of being
+    kept at this theta and A = G / (mass Q(0)) its mean (G integrates g Q: `normalization_and_mass`)."""
     mean_acceptance = dr.clip(norm / dr.maximum(mass * Q_COEFFICIENTS[0], 1e-30), 0.0, 1.0)
-    return gaussian / dr.maximum(mass, 1e-30) * (_acceptance(theta_o) + 1.0 - mean_acceptance)
+    return gaussian / dr.maximum(mass, 1e-30) * (acceptance + 1.0 - mean_acceptance)
 
 
 def _wrap(angle):
@@ -109,8 +109,9 @@ class FiberLobes:
         weight_r, weight_tt = self._lobe_weights()
         value = (weight_r * (g_r * n_r / norm_r) + weight_tt * (g_tt * n_tt / norm_tt)) * cos_theta_o
         p_r = self._lobe_probability()
-        density_r = _theta_density(theta_o, g_r, norm_r, mass_r) * n_r
-        density_tt = _theta_density(theta_o, g_tt, norm_tt, mass_tt) * n_tt
+        acceptance = _acceptance(theta_o)
+        density_r = _theta_density(acceptance, g_r, norm_r, mass_r) * n_r
+        density_tt = _theta_density(acceptance, g_tt, norm_tt, mass_tt) * n_tt
         pdf = (p_r * density_r + (1.0 - p_r) * density_tt) / dr.maximum(cos_theta_o, 1e-7)
         # A degenerate curve frame (a zero-length segment) gives no direction: contribute nothing.
         valid = dr.all(dr.isfinite(value)) & dr.isfinite(pdf)
