@@ -45,21 +45,25 @@ CHI2_CASES = [
     ({"c_r": 0.8, "beta_r_deg": 10.0, "c_tt": 0.2, "beta_tt_deg": 10.0, "gamma_tt_deg": 10.0}, -50.0),
     ({"c_r": 0.05, "beta_r_deg": 3.0, "c_tt": 0.9, "beta_tt_deg": 45.0, "gamma_tt_deg": 45.0}, 0.0),
     ({"c_r": 0.5, "beta_r_deg": 8.0, "c_tt": 0.5, "beta_tt_deg": 30.0, "gamma_tt_deg": 5.0}, 75.0),
-    # near grazing, where the two tries reshape the Gaussian most (the value's mass far from its centre);
-    # at 86 degrees this narrow lobe fails chi-square with either sampler (p 1e-6; not yet understood)
+    # near grazing, where the two tries reshape the Gaussian most (the value's mass far from its centre)
     ({"c_r": 0.9, "beta_r_deg": 3.0, "c_tt": 0.9, "beta_tt_deg": 45.0, "gamma_tt_deg": 45.0}, 83.0),
 ]
+# At 86 degrees the same narrow R lobe puts 41 % of the samples within 4 degrees of the fiber's axis, where the
+# density in solid angle grows as 1 / cos(theta_o): the test's integral of the pdf over each bin needs 64 x 64
+# points there (at its default 16 x 16 the expected counts are off and it rejects, p 1e-6, whatever the sampler;
+# at 64 x 64, p 0.36).
+GRAZING_CASE = ({"c_r": 0.9, "beta_r_deg": 3.0, "c_tt": 0.9, "beta_tt_deg": 45.0, "gamma_tt_deg": 45.0}, 86.0)
 
 
-@pytest.mark.parametrize(("params", "theta_i_deg"), CHI2_CASES)
-def test_sampling_matches_pdf_chi_square(mi, params, theta_i_deg):
+@pytest.mark.parametrize(("params", "theta_i_deg", "ires"), [*((*case, 16) for case in CHI2_CASES), (*GRAZING_CASE, 64)])
+def test_sampling_matches_pdf_chi_square(mi, params, theta_i_deg, ires):
     from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
 
     sample_func, pdf_func = BSDFAdapter(
         "fiber_bcsdf", {"type": "fiber_bcsdf", **params}, wi=local_direction(theta_i_deg)
     )
     test = ChiSquareTest(
-        domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func, sample_dim=3, res=101, ires=16
+        domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func, sample_dim=3, res=101, ires=ires
     )
     assert test.run(), test.messages
 
