@@ -54,12 +54,13 @@ import os
 import statistics
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
-from configuration import Configuration
+from configuration import Configuration, apparatus_layout
+from configuration.apparatus_layout import ApparatusShot
 from configuration.vocabulary import MODEL_NAMES
 from fit.synthetic_targets import apparatus_configuration
 from render_backend.geometry.fabric_presets import PRESETS, preset
@@ -68,14 +69,6 @@ from swatchlab.demo.truth import TRUTH_GEOMETRY_SEED, HairFiber
 
 # The camera's elevations over the sample (degrees); shot k of a split is taken from the k mod 2'th.
 CAMERA_ELEVATIONS_DEG = (60.0, 35.0)
-# The light's elevation bands (degrees, from, to): above the sample, and under it (seen through it); each band is
-# filled uniformly in solid angle, BACK_LIT_SHARE of a split's shots in the second.
-FRONT_LIT_ELEVATIONS_DEG = (80.0, 10.0)
-BACK_LIT_ELEVATIONS_DEG = (-10.0, -70.0)
-BACK_LIT_SHARE = 1.0 / 3.0
-GOLDEN_ANGLE_DEG = 180.0 * (3.0 - math.sqrt(5.0))
-# The held-out shots' azimuths turn by this much from the fit shots' sequence, so no held-out light repeats a fit one.
-HOLDOUT_AZIMUTH_OFFSET_DEG = 45.0
 # Every material's frame sees this many yarn spacings across at the sample's centre: one yarn period is then the
 # image's width / YARNS_ACROSS pixels, whatever the weave's spacing.
 YARNS_ACROSS = 8
@@ -126,48 +119,13 @@ TRUTH_FIBERS: dict[str, HairFiber] = {name: MATERIALS.get(name) or _CHOSEN_FIBER
 DEFAULT_MATERIALS = ("cotton", "silk", "twill")
 
 
-@dataclass(frozen=True)
-class Shot:
-    """One configuration of the layout, in the apparatus' angles (degrees; a negative light elevation lies under
-    the sample, the light then seen through it)."""
-
-    camera_elevation_deg: float
-    light_azimuth_deg: float
-    light_elevation_deg: float
-
-    @property
-    def back_lit(self) -> bool:
-        return self.light_elevation_deg < 0
+def gonioreflectometer_layout(fit_shots: int = 16, holdout_shots: int = 32) -> dict[str, list[ApparatusShot]]:
+    """{"fit": shots, "holdout": shots}: `configuration.apparatus_layout`'s stratified layout, the camera at
+    CAMERA_ELEVATIONS_DEG."""
+    return apparatus_layout.gonioreflectometer_layout(fit_shots, holdout_shots, CAMERA_ELEVATIONS_DEG)
 
 
-def _split(count: int, azimuth_offset_deg: float) -> list[Shot]:
-    """`count` shots: light elevations stratified over the front-lit band, then the back-lit one (equal solid
-    angle per stratum), azimuths along the golden angle from `azimuth_offset_deg`, cameras alternating."""
-    shots = []
-    for k in range(count):
-        u = (k + 0.5) / count
-        front = u < 1.0 - BACK_LIT_SHARE
-        start, end = FRONT_LIT_ELEVATIONS_DEG if front else BACK_LIT_ELEVATIONS_DEG
-        t = u / (1.0 - BACK_LIT_SHARE) if front else (u - (1.0 - BACK_LIT_SHARE)) / BACK_LIT_SHARE
-        s_start, s_end = math.sin(math.radians(start)), math.sin(math.radians(end))
-        elevation = math.degrees(math.asin(s_start + t * (s_end - s_start)))  # uniform in sin: equal solid angle
-        azimuth = (azimuth_offset_deg + k * GOLDEN_ANGLE_DEG) % 360.0
-        camera = CAMERA_ELEVATIONS_DEG[k % len(CAMERA_ELEVATIONS_DEG)]
-        shots.append(Shot(camera, round(azimuth, 3), round(elevation, 3)))
-    return shots
-
-
-def gonioreflectometer_layout(fit_shots: int = 16, holdout_shots: int = 32) -> dict[str, list[Shot]]:
-    """{"fit": shots, "holdout": shots}, deterministic: each split on its own stratified sequence (so each has
-    back-lit shots and both camera elevations from two shots on), the held-out azimuths turned by
-    HOLDOUT_AZIMUTH_OFFSET_DEG from the fit's."""
-    for name, count in (("fit", fit_shots), ("holdout", holdout_shots)):
-        if count < 2:
-            raise ValueError(f"{name} shots {count}: expected at least 2 (one lit from above, one from below)")
-    return {"fit": _split(fit_shots, 0.0), "holdout": _split(holdout_shots, HOLDOUT_AZIMUTH_OFFSET_DEG)}
-
-
-def shot_configuration(shot: Shot, material: str) -> Configuration:
+def shot_configuration(shot: ApparatusShot, material: str) -> Configuration:
     """The apparatus' configuration of `shot` (`fit.synthetic_targets.apparatus_configuration`: a 5 cm sample,
     the light 10 cm from its centre), the camera CAMERA_DISTANCE_M away with a field of view of YARNS_ACROSS
     of the material's yarn spacings."""
