@@ -120,24 +120,26 @@ def fit(
         final_fraction=settings.final_lr_fraction,
     )
 
-    def gradients(parameters: dict, seed_of: Callable[[int], int]) -> tuple[float, np.ndarray]:
-        """(mean loss, per-target gradients: targets x slots)."""
+    def gradients(parameters: dict, seed_of: Callable[[int], int], indices: list[int]) -> tuple[float, np.ndarray]:
+        """(mean loss, per-target gradients: targets x slots) over the targets at `indices`."""
         losses, per_target = [], []
-        for index, target in enumerate(targets):
-            loss, grad = loss_and_gradient(mi, scenes.scene(index), scenes.losses[index], target.configuration,
+        for index in indices:
+            loss, grad = loss_and_gradient(mi, scenes.scene(index), scenes.losses[index], targets[index].configuration,
                                            space, parameters, spp=settings.spp, seed=seed_of(index))  # fmt: skip
             losses.append(loss)
             per_target.append(grad)
         return float(np.mean(losses)), np.array(per_target)
 
+    everyone = list(range(len(targets)))
     for iteration in range(settings.iterations):
         parameters = from_vector(x, kind, space)
         total, per_target = gradients(
-            parameters, lambda i, k=iteration: settings.seed * 1_000_003 + k * len(targets) + i
+            parameters, lambda i, k=iteration: settings.seed * 1_000_003 + k * len(targets) + i,
+            step_targets(iteration, settings.iterations, len(targets), settings.targets_per_step),
         )
         gradient = per_target.mean(axis=0)
         if iteration == 0:
-            _, second = gradients(parameters, lambda i: settings.seed * 1_000_003 + _SECOND_SEED + i)
+            _, second = gradients(parameters, lambda i: settings.seed * 1_000_003 + _SECOND_SEED + i, everyone)
             result.weak = _below_noise(per_target, second, space)
         x = project(adam.step(x, gradient * value_derivative(x, kind, space)), kind, space)
         record = FitStep(iteration, total, {**base, **parameters}, time.perf_counter() - started)
@@ -150,6 +152,20 @@ def fit(
     result.parameters = {**base, **from_vector(rounded, kind, space)}
     result.seconds = time.perf_counter() - started
     return result
+
+
+def step_targets(iteration: int, iterations: int, count: int, per_step: int | None) -> list[int]:
+    """The indices of the targets step `iteration` of `iterations` renders: all of the `count` at the first
+    and the last step or when `per_step` is None or at least `count`; else `per_step` of them, taken in turn
+    from where the step before stopped.
+
+    >>> [step_targets(k, 5, 5, 2) for k in range(5)]
+    [[0, 1, 2, 3, 4], [0, 1], [2, 3], [4, 0], [0, 1, 2, 3, 4]]
+    """
+    if per_step is None or per_step >= count or iteration in (0, iterations - 1):
+        return list(range(count))
+    start = (iteration - 1) * per_step
+    return [(start + j) % count for j in range(per_step)]
 
 
 def _below_noise(first: np.ndarray, second: np.ndarray, space: FitSpace) -> dict:

@@ -26,7 +26,10 @@ class FitSettings:
     exponentially to `final_lr_fraction` of itself. The fit's evaluation renders (every shot at its
     photograph's resolution, the fitted parameters) take `render_settings`: the same quality and seeds at
     the quality's own spp. `loss`: the objective (`fit.target_loss`): "yarn-scale" (the default: low-passed
-    at one yarn period, what a procedural fabric can match) or "pixel"."""
+    at one yarn period, what a procedural fabric can match) or "pixel". `targets_per_step` (None: all) makes
+    the steps between the first and the last stochastic: each renders that many targets, taken in turn, so
+    every target comes round as often (the first step, whose two seeds judge which parameters the photographs
+    constrain, and the last, whose loss the fit reports, render them all)."""
 
     iterations: int = 40
     learning_rate: float = 0.05
@@ -39,6 +42,7 @@ class FitSettings:
     geometry_seed: int = 0
     max_width: int = 64
     loss: str = "yarn-scale"
+    targets_per_step: int | None = None
 
     def __post_init__(self) -> None:
         if self.parameterisation not in PARAMETERISATIONS:
@@ -55,6 +59,8 @@ class FitSettings:
             raise ValueError(f"final lr fraction {self.final_lr_fraction}: expected a positive number")
         if self.warmup_iterations < 0:
             raise ValueError(f"warmup iterations {self.warmup_iterations}: expected a whole number >= 0")
+        if self.targets_per_step is not None and self.targets_per_step < 1:
+            raise ValueError(f"targets per step {self.targets_per_step}: expected at least 1 (or none: all)")
         if self.max_width < 4:
             raise ValueError(f"max width {self.max_width}: expected at least 4 pixels")
         _ = self.render_settings  # the quality's name and the seeds' range, checked as a render's are

@@ -44,8 +44,8 @@ def fitted_session(tmp_path_factory):
     add_known_calibration(workspace)
     fitted = cli(workspace, "fit", "test-session", "--material", "wool", "--model", "fiber", "--iterations", "30",
                  "--learning-rate", "0.1", "--spp", "8", "--max-width", "32", "--json")  # fmt: skip
-    every = cli(workspace, "fit", "test-session", "--material", "wool", "--iterations", "2", "--spp", "4",
-                "--max-width", "16", "--loss", "pixel")  # fmt: skip
+    every = cli(workspace, "fit", "test-session", "--material", "wool", "--iterations", "3", "--spp", "4",
+                "--max-width", "16", "--loss", "pixel", "--targets-per-step", "1")  # fmt: skip
     return workspace, uncalibrated, unknown, fitted, every
 
 
@@ -95,13 +95,14 @@ def test_every_model_is_fitted_and_printed_with_its_own_record(fitted_session):
     assert "sggx_sigma" in every.stdout and "albedo" in every.stdout
     assert "optimiser's final loss" in every.stdout and "held-out" in every.stdout
     assert every.stdout.count("(pixel loss, squared relative error") == 3  # --loss pixel, for every model
+    assert "1 of the fit shots a step, in turn" in every.stderr  # --targets-per-step
     assert "a held-out loss well above the fit shots'" in every.stdout
     db = sqlite3.connect(workspace / "catalog.sqlite")
     rows = db.execute("SELECT model, parameters, history FROM fits ORDER BY id DESC LIMIT 3").fetchall()
     assert sorted(r[0] for r in rows) == ["fiber", "microflake", "volume-bcsdf"]
     for model, parameters, history in rows:
         history = json.loads(history)
-        assert "at_bound" in history and "weak" in history and len(history["losses"]) == 2
+        assert "at_bound" in history and "weak" in history and len(history["losses"]) == 3
         assert ("sggx_sigma" in json.loads(parameters)) == (model == "microflake")
 
 
@@ -123,3 +124,8 @@ def test_later_renders_use_each_models_latest_fit(fitted_session):
                 "--json")  # fmt: skip
     assert micro.returncode == 0, micro.stderr
     assert {r["fit_id"] for r in json.loads(micro.stdout)["renders"]} == {newest["microflake"]}
+    # At the fit's own quality and seeds, its evaluation renders are the render: found unchanged, none rendered
+    same = cli(workspace, "render", "test-session", "--model", "volume-bcsdf", "--quality", "preview", "--json")
+    assert same.returncode == 0, same.stderr
+    renders = json.loads(same.stdout)["renders"]
+    assert {r["status"] for r in renders} == {"unchanged"} and {r["fit_id"] for r in renders} == {newest["volume-bcsdf"]}

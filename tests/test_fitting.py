@@ -176,3 +176,38 @@ def test_rescaled_parameters_converge_in_fewer_iterations_than_raw_ones():
     print(f"best: rescaled {best['rescaled']}, raw {best['raw']} steps")
     assert best["rescaled"] < 30
     assert best["rescaled"] < best["raw"]
+
+
+def test_stochastic_steps_render_their_share_of_the_targets_in_turn(monkeypatch):
+    """`targets_per_step`: the first step (twice: its two seeds judge the weak parameters) and the last render every
+    target; the steps between render 2 of the 5, in turn, each with its own seed. The renderer is stubbed: this
+    checks the loop's bookkeeping, not a render."""
+    import fit.fitting as fitting
+
+    rendered: list[tuple[int, int]] = []  # (target index, seed)
+
+    class Scenes:
+        def __init__(self, mi, targets, *args, **kwargs):
+            self.losses = [None] * len(targets)
+
+        def scene(self, index):
+            return index
+
+    def stub(mi, scene, loss, configuration, space, parameters, *, spp, seed):
+        rendered.append((scene, seed))
+        return 0.1, np.full(len(space.slots), 0.01)
+
+    monkeypatch.setattr(fitting, "FitScenes", Scenes)
+    monkeypatch.setattr(fitting, "loss_and_gradient", stub)
+    targets = [FitTarget(apparatus_configuration(60.0, 36.0 * k, 40.0), np.full((6, 8, 3), 0.2), np.ones((6, 8)))
+               for k in range(5)]  # fmt: skip
+    result = fit(targets, "cotton", START, FitSettings(iterations=5, spp=4, targets_per_step=2))
+    per_step = [[index for index, _ in rendered[:5]], [index for index, _ in rendered[5:10]]]
+    assert per_step == [[0, 1, 2, 3, 4]] * 2  # the first step at two seeds
+    middle = [index for index, _ in rendered[10:16]]
+    assert middle == [0, 1, 2, 3, 4, 0]  # steps 1-3: two each, in turn
+    assert [index for index, _ in rendered[16:]] == [0, 1, 2, 3, 4]  # the last: all
+    assert len({seed for _, seed in rendered}) == len(rendered)  # no two renders share a seed
+    assert len(result.steps) == 5
+    with pytest.raises(ValueError, match="targets per step 0"):
+        FitSettings(targets_per_step=0)

@@ -26,6 +26,7 @@ from configuration import parameters_as_lists
 from configuration.vocabulary import MODEL_NAMES, SPLITS
 from fit.fitting import FitSettings
 from ingest import parse_session
+from swatchlab.jobs import RenderJob
 from swatchlab.sessions.comparison import yarn_spacing_m
 from swatchlab.sessions.photos import calibrated_photo, session_matrix
 from swatchlab.sessions.rendering import RenderJobError, fabric_of, material_parameters, render_record
@@ -235,7 +236,9 @@ def _evaluate(workspace: Workspace, inputs: _FitInputs, photos: dict, model: str
               settings: FitSettings, on_evaluation: Callable[[dict], None] | None) -> tuple[list, list[dict]]:  # fmt: skip
     """(evaluation records, summary per shot): every shot of the material rendered by `model` with the fitted
     `parameters` at its photograph's resolution (`settings.render_settings`), its objects stored, its
-    errors measured. Shots under one camera share a scene through a `SceneCache` of this call's."""
+    errors measured. Shots under one camera share a scene through a `SceneCache` of this call's. Each render is
+    catalogued under its job's key, so `swatchlab render` at the same quality and seed finds it `unchanged`
+    instead of rendering it again."""
     from render_backend.render import render
     from render_backend.scene_cache import SceneCache
 
@@ -248,7 +251,10 @@ def _evaluate(workspace: Workspace, inputs: _FitInputs, photos: dict, model: str
                           fabric=inputs.fabric, scenes=scenes)  # fmt: skip
         loss, rmse, pixels = image_errors(rendered, image, usable, _shot_objective(row, photos, inputs, settings))
         sha, size = workspace.objects.put({"RGB": rendered.image})
-        record = render_record(row, rendered, sha, size, seed=render_settings.seed)  # fit_id: set when stored
+        job = RenderJob(configuration=row.configuration, model=model, parameters=parameters, settings=render_settings,
+                        resolution=(row.width, row.height), fabric=inputs.fabric, label=row.file)  # fmt: skip
+        # fit_id: set when stored
+        record = render_record(row, rendered, sha, size, seed=render_settings.seed, job_key=job.key())
         evaluations.append(EvaluationRecord(render=record, split=row.split, loss=loss, rmse=rmse, pixels=pixels))
         shot = {"file": row.file, "model": model, "split": row.split, "loss": loss, "rmse": rmse, "pixels": pixels,
                 "render": sha, "seconds": rendered.seconds}  # fmt: skip
