@@ -62,6 +62,7 @@ class FitResult:
     unrounded: dict = field(default_factory=dict)
     at_bound: dict = field(default_factory=dict)
     weak: dict = field(default_factory=dict)
+    back_lit_targets: int = 0  # fit targets lit from under the sample (z < 0): transmission seen
 
     @property
     def losses(self) -> list[float]:
@@ -80,8 +81,11 @@ class FitResult:
         lines = [f"{label} ended at its {side} bound" for label, side in self.at_bound.items()]
         if self.weak:
             names = ", ".join(self.weak)
+            advice = ("add shots under other lights (back-lit ones for transmission)" if not self.back_lit_targets
+                      else f"more samples per step (--spp, {self.settings.spp} now) or more fit shots would lower "
+                      "its noise; the fit's steps may leave it anywhere its noise takes it")  # fmt: skip
             lines.append(f"the photographs hardly constrain {names}: the gradient stayed below its noise (two "
-                         "seeds); add shots under other lights (back-lit ones for transmission)")  # fmt: skip
+                         f"seeds); {advice}")  # fmt: skip
         return lines
 
 
@@ -112,7 +116,8 @@ def fit(
     scenes = FitScenes(mi, targets, space, base, settings.preset, settings.spp, settings.geometry_seed, fabric,
                        loss=settings.loss)  # fmt: skip
     result = FitResult(model=model, parameters={**base, **from_vector(x, kind, space)}, initial=dict(base),
-                       settings=settings, variant=mi.variant())  # fmt: skip
+                       settings=settings, variant=mi.variant(),
+                       back_lit_targets=sum(t.configuration.light.position[2] < 0 for t in targets))  # fmt: skip
     adam = Adam(
         settings.learning_rate,
         settings.iterations,

@@ -1,15 +1,19 @@
 """Render the demo session's DNGs at a chosen sample budget, for shipping in the repository.
 
     .venv/bin/python scripts/make_demo_captures.py OUT_DIR [--spp N] [--spp-for MATERIAL=N] [--sampler NAME]
-                                                   [--depth N] [--seed N] [--raw-size WxH]
+                                                   [--depth N] [--seed N] [--raw-size WxH] [--meter]
 
 Writes OUT_DIR/session.toml, the chart, the dark frame, the flat fields, every sample shot (each the mean of two
 truth renders with independent seeds, through the demo's lens) and the bracket's other exposures (the same
 renders at other shutter times), and OUT_DIR/settings.json: the truth settings (spp, sampler, depth, seeds, the sample's
 offset), the camera model, and per photograph its measured render noise per output pixel, its weave period and
-its render times (`swatchlab.demo.captures`). Prints one line per photograph. At the demo's 320 x 240 photosites
-a shot takes minutes to hours on 2 cores (`benchmarks/truth_noise.py` says how long for 5 % noise): run it on
-a machine with time to spare.
+its render times (`swatchlab.demo.captures`). Prints one line per photograph. At the demo's 160 x 120 photosites
+a shot takes minutes on 2 cores at a few hundred spp (`benchmarks/truth_noise.py` says how much for 5 % noise):
+run it on a machine with time to spare.
+
+`--meter` writes nothing but the manifest: it renders each sample shot once at `--spp` and prints the exposures a
+lab would choose from that preview (`swatchlab.demo.captures.meter_exposures`), the lines of
+`swatchlab.demo.session.SAMPLE_EXPOSURES`; run it when the shots or the truth change.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from swatchlab.demo.captures import write_demo_captures
+from swatchlab.demo.captures import meter_exposures, write_demo_captures
 from swatchlab.demo.session import MATERIALS, RAW_SIZE
 from swatchlab.demo.truth import SAMPLERS, TruthSettings
 
@@ -49,6 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=default.seed, help="the first render's Monte Carlo seed")
     parser.add_argument("--raw-size", type=_size, default=RAW_SIZE, metavar="WxH",
                         help=f"photosites (default {RAW_SIZE[1]}x{RAW_SIZE[0]}, the demo's)")  # fmt: skip
+    parser.add_argument("--meter", action="store_true",
+                        help="render each sample shot once and print the exposures a lab would choose from it "
+                             "(swatchlab.demo.session.SAMPLE_EXPOSURES), instead of writing the session")  # fmt: skip
     args = parser.parse_args(argv)
     try:
         common = TruthSettings(spp=args.spp, sampler=args.sampler, max_depth=args.depth, seed=args.seed)
@@ -61,6 +68,12 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:
         print(f"make_demo_captures: {error}", file=sys.stderr)
         return 2
+    if args.meter:
+        for file, exposure in meter_exposures(args.out, common, raw_size=args.raw_size).items():
+            print(f'    "{file}": DngExposure({exposure.iso}, 1 / {1 / exposure.exposure_s:g}, {exposure.f_number}),'
+                  if exposure.exposure_s < 1 else
+                  f'    "{file}": DngExposure({exposure.iso}, {exposure.exposure_s:g}, {exposure.f_number}),')  # fmt: skip
+        return 0
     settings = write_demo_captures(args.out, truth, raw_size=args.raw_size,
                                    progress=lambda line: print(line, file=sys.stderr, flush=True))  # fmt: skip
     print("| photo | material | render noise / output px | weave period px | yarn period px | s / render |")

@@ -79,11 +79,14 @@ class _Parser(argparse.ArgumentParser):
 
 
 JOBS_AUTO = "auto"  # --jobs's default: as many as the usable cores
-# The demo fits in 20 steps, so it steps twice as far as the fit command's 40 (Adam's travel is at most the rate
-# times the steps). Measured on the demo's cotton, one run each (17 Dec, night): held-out mean-colour ΔE00 at
-# 0.05 / 0.1 / 0.15: fiber 9.57 / 4.61 / 8.05; Volume/BCSDF 8.91 / 6.45; Volume/microflake 1.28 / 2.72 (before the
-# fiber BCSDF's two-try sampling; with it, `make demo` at 0.1: 5.18 / 6.43 / 2.77).
-DEMO_FIT_LEARNING_RATE = 0.1
+# The demo's fit: each model 40 steps at the fit command's learning rate, on cotton's 8 fit shots, each step but the
+# first and last rendering 4 of them in turn, at 4 spp, on photographs box-averaged to 40 px across. Measured on
+# the shipped captures (18 Dec, idle), cotton's held-out mean-colour ΔE00 (fiber / Volume/BCSDF / microflake) and
+# the fit stage's seconds: 20 steps at 0.1 with 4 shots a step 6.85 / 5.91 / 6.67, 117 s; the same with all 8 a
+# step 6.97 / 6.25 / 7.75, 178 s; 40 steps at 0.05 with 4 a step 4.88 / 4.11 / 6.51, 182 s.
+DEMO_FIT_STEPS = 40
+DEMO_FIT_SPP = 4
+DEMO_FIT_TARGETS_PER_STEP = 4
 
 
 def usable_cores() -> int:
@@ -371,8 +374,11 @@ def _fit_stage(workspace: Workspace, session: str, material: str, settings: FitS
                as_json: bool, models: tuple[str, ...] = ("fiber",)):  # fmt: skip
     """(exit status, the JSON report or None); a progress bar with the loss per model, then each model's fit
     (`fit_report_lines`) unless `as_json`."""
+    stochastic = "" if settings.targets_per_step is None else (
+        f" ({settings.targets_per_step} of the fit shots a step, in turn; the first and last all)")
     _progress(f"fit {session} {material} ({', '.join(models)}): {settings.iterations} steps each at {settings.spp} spp"
-              f" on photographs at most {settings.max_width} px wide, then an evaluation render of each of its shots")  # fmt: skip
+              f"{stochastic} on photographs at most {settings.max_width} px wide, then an evaluation render of each of"
+              " its shots")  # fmt: skip
     from render_backend.mitsuba_setup import RenderSetupError
     from swatchlab.sessions.fitting import FitJobError, fit_material, fit_report_lines
 
@@ -464,7 +470,8 @@ def _render_settings(args) -> RenderSettings:
 def _fit_settings(args) -> FitSettings:
     return FitSettings(iterations=args.iterations, learning_rate=args.learning_rate,
                        parameterisation=args.parameterisation, quality=args.quality, spp=args.spp,
-                       max_width=args.max_width, seed=args.seed, loss=args.loss)  # fmt: skip
+                       max_width=args.max_width, seed=args.seed, loss=args.loss,
+                       targets_per_step=args.targets_per_step)  # fmt: skip
 
 
 def _calibrate_settings(args) -> CalibrateSettings:
@@ -619,8 +626,9 @@ class DemoSettings:
             calibrate=CalibrateSettings(spp=32, report=args.report),
             fit_material=None if args.fit_material == "none" else args.fit_material,
             fit_models=MODEL_NAMES if args.model == "all" else (args.model,),
-            fit=FitSettings(iterations=args.fit_iterations, learning_rate=args.fit_learning_rate, spp=8, max_width=48,
-                            quality=args.quality, seed=args.seed),
+            fit=FitSettings(iterations=args.fit_iterations, learning_rate=args.fit_learning_rate, spp=DEMO_FIT_SPP,
+                            max_width=48, targets_per_step=DEMO_FIT_TARGETS_PER_STEP, quality=args.quality,
+                            seed=args.seed),
             render=_render_settings(args),
             compare=CompareSettings(),
         )
@@ -898,10 +906,11 @@ def _add_demo(commands, common: list) -> None:
     demo.add_argument("--fit-material", choices=("cotton", "silk", "none"), default="cotton",
                       help="the material the demo fits before rendering, with each model it renders (--model;"
                            " default cotton; none: no fit)")  # fmt: skip
-    demo.add_argument("--fit-iterations", type=_positive_int, default=20, help="the demo fit's steps (default 20)")
-    demo.add_argument("--fit-learning-rate", type=_positive_float, default=DEMO_FIT_LEARNING_RATE,
+    demo.add_argument("--fit-iterations", type=_positive_int, default=DEMO_FIT_STEPS,
+                      help=f"the demo fit's steps (default {DEMO_FIT_STEPS})")  # fmt: skip
+    demo.add_argument("--fit-learning-rate", type=_positive_float, default=FitSettings().learning_rate,
                       help="Adam's step of the demo fit, in rescaled units (default "
-                           f"{DEMO_FIT_LEARNING_RATE}: twice the fit command's, for its 20 steps)")  # fmt: skip
+                           f"{FitSettings().learning_rate}, the fit command's)")  # fmt: skip
     demo.add_argument("--host", default="127.0.0.1",
                       help="the gallery's address (default 127.0.0.1: this machine only)")  # fmt: skip
     demo.add_argument("--port", type=_port, default=8000, help="the gallery's port (default 8000)")
@@ -978,6 +987,9 @@ def _add_fit(commands, common: list) -> None:
                      help=f"samples per pixel of each fit step (default {default.spp})")  # fmt: skip
     fit.add_argument("--max-width", type=_positive_int, default=default.max_width,
                      help=f"fit on photographs box-averaged to at most this width (default {default.max_width})")  # fmt: skip
+    fit.add_argument("--targets-per-step", type=_positive_int, default=None, metavar="N",
+                     help="render N of the fit shots at each step but the first and last, in turn (stochastic steps: "
+                     "faster, noisier; default all)")  # fmt: skip
     fit.add_argument("--seed", type=int, default=default.seed, help=f"Monte Carlo seed (default {default.seed})")
     fit.add_argument("--loss", choices=LOSSES, default=default.loss,
                      help="the objective: yarn-scale (both images low-passed at one yarn period, what a procedural "

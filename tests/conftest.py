@@ -152,7 +152,7 @@ def run_cli(*args: str, env: dict | None = None, cwd: Path | None = None,
 # The suite's demo is `make demo`'s: the shipped captures, every model fitted in the demo's default 20 steps
 # (10 steps left cotton's held-out ΔE00 at 14.4 against 5.3 after 20: measured 17 Dec, at depth 12; with unbounded
 # paths, 20 steps at the demo's learning rate 0.1 leave it at 5.2, at the fit command's 0.05 at 9.6).
-DEMO_FIT_STEPS = 20
+DEMO_FIT_STEPS = 40
 
 
 def ingested_cotton_session(parent: Path, lights: list) -> Path:

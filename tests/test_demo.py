@@ -78,14 +78,62 @@ def test_truth_settings_refuse_what_mitsuba_would_not_render(changes, message):
 
 def test_the_framing_resolves_every_yarn(demo_shots):
     """Every sample shot's yarn spans at least 2.5 output pixels (`--demosaic half`): cotton's 0.30 mm about 7,
-    silk's 0.12 mm about 3; the old 3 degree framing gave silk under one."""
+    silk's 0.12 mm about 3, from either of the camera's elevations (one distance from the sample, its position
+    written to 5 decimals); the old 3 degree framing gave silk under one."""
     width = demo_session.RAW_SIZE[1]
     for file, material, *_ in demo_session.SAMPLE_SHOTS:
         period = yarn_period_px(demo_shots[file].configuration, material, width)
         assert period >= 2.5, (file, period)
         footprint = preset(material).weave.yarn_spacing_m / period
         assert footprint == pytest.approx(2 * math.hypot(0.25, 0.35) * demo_session.CAMERA.sensor.pixel_pitch_m
-                                          / demo_session.FOCAL_LENGTH_M, rel=1e-6)  # fmt: skip
+                                          / demo_session.FOCAL_LENGTH_M, rel=1e-5)  # fmt: skip
+
+
+def test_each_material_has_eight_fit_and_eight_held_out_shots_some_back_lit_some_grazing(demo_shots):
+    """Like the seed's apparatus: per material and split, 8 shots laid out as a gonioreflectometer does, 3 of them
+    lit from under the sample (seen through it), the lowest light grazing, the camera at both elevations; the
+    manifest puts camera and light where the layout says."""
+    for material in demo_session.MATERIALS:
+        for split in ("fit", "holdout"):
+            shots = [layout for _, m, s, layout, _ in demo_session.SAMPLE_SHOTS if (m, s) == (material, split)]
+            assert len(shots) == 8 and sum(layout.back_lit for layout in shots) == 3, (material, split)
+            assert min(layout.light_elevation_deg for layout in shots if not layout.back_lit) < 20.0
+            assert {layout.camera_elevation_deg for layout in shots} == set(demo_session.CAMERA_ELEVATIONS_DEG)
+    assert min(demo_session.CAMERA_ELEVATIONS_DEG) <= 30.0  # a grazing view
+    for file, _, _, layout, _ in demo_session.SAMPLE_SHOTS:
+        configuration = demo_shots[file].configuration
+        light = layout.light_position(demo_session.LIGHT_DISTANCE_M)
+        assert configuration.light.position == pytest.approx(light, abs=1e-5), file
+        x, y, z = configuration.camera.position
+        assert math.degrees(math.asin(z / math.hypot(x, y, z))) == pytest.approx(layout.camera_elevation_deg, abs=1e-3)
+        assert configuration.camera.intrinsics == demo_session.LENS  # one lens, on the arm at either height
+
+
+@pytest.mark.parametrize(("iso", "f_number"), [(100, 8.0), (400, 5.6), (200, 11.0)])
+def test_metering_puts_the_995th_percentile_near_the_fill_at_a_standard_shutter_time(iso, f_number):
+    """A uniform scene at 0.3: the chosen shutter time is a camera's third-stop one, and the scene then fills
+    EXPOSURE_FILL of the raw range at that ISO (the full well at base ISO, a quarter of it at ISO 400) to
+    within a sixth of a stop; a few bright pixels above the 99.5th percentile do not move it."""
+    camera = demo_session.CAMERA
+    image = np.full((40, 40, 3), 0.3)
+    image[0, :4] = 50.0  # 0.25 % of the pixels: glints
+    exposure = demo_session.metered_exposure(image, iso, f_number)
+    assert (exposure.iso, exposure.f_number) == (iso, f_number)
+    assert exposure.exposure_s in demo_session.SHUTTER_TIMES_S
+    electrons = 0.3 * camera.electrons_per_unit(exposure.exposure_s, f_number)
+    wanted = demo_session.EXPOSURE_FILL * camera.sensor.full_well_e * min(1.0, camera.sensor.base_iso / iso)
+    assert abs(math.log2(electrons / wanted)) <= 1 / 6 + 1e-9
+    with pytest.raises(ValueError, match="black"):
+        demo_session.metered_exposure(np.zeros((4, 4, 3)), 100, 8.0)
+
+
+def test_the_bracketed_shot_is_two_stops_over_its_meter_and_its_bracket_one_and_two_under_it():
+    exposure = next(e for file, *_, e in demo_session.SAMPLE_SHOTS if file == demo_session.BRACKETED)
+    members = [e for _, e in demo_session.BRACKETS[demo_session.BRACKETED]]
+    stops = [math.log2(exposure.exposure_s / member.exposure_s) for member in members]
+    assert stops == pytest.approx([1.0, 2.0], abs=0.1)
+    assert all(member.exposure_s in demo_session.SHUTTER_TIMES_S for member in members)
+    assert {(m.iso, m.f_number) for m in members} == {(exposure.iso, exposure.f_number)}
 
 
 def test_weave_period_is_the_spectrum_peak_of_a_known_weave():
@@ -138,11 +186,14 @@ def test_the_capture_generator_writes_the_session_its_settings_and_measurements(
     assert on_disk["truth"]["cotton"]["geometry_seed"] == TRUTH_GEOMETRY_SEED
     assert on_disk["truth"]["cotton"]["offset_m"] != on_disk["truth"]["silk"]["offset_m"]  # per yarn spacing
     assert on_disk["camera"]["sensor"]["bits"] == 14 and on_disk["camera"]["lens"]["olpf_split_px"] == 1.0
+    assert sum(photo["layout"]["back_lit"] for photo in on_disk["photos"].values()) == 12  # 3 + 3 a material
     for file, photo in on_disk["photos"].items():
         assert photo["render_noise"] > 0.05 and math.isfinite(photo["render_noise"])  # 1 spp: very noisy
         assert photo["render_noise_through_optics"] < photo["render_noise"]
-        assert 0.001 < photo["sensor_noise"] < 0.1  # a real camera's: about 1 % at base ISO
+        # a real camera's: about 1 % at base ISO (a back-lit shot's light needs more than these 4 bounces: dark here)
+        assert 0.001 < photo["sensor_noise"] < (0.5 if photo["layout"]["back_lit"] else 0.1), file
         assert photo["weave_period_px"] > 0 and photo["yarn_period_px"] > 0 and len(photo["render_seconds"]) == 2
+        assert set(photo["layout"]) == {"camera_elevation_deg", "light_azimuth_deg", "light_elevation_deg", "back_lit"}
         with rawpy.imread(str(tmp_path / file)) as raw:
             assert raw.raw_image.shape == (24, 32) and raw.white_level == 16383
     assert not list(tmp_path.glob(".*tmp"))
@@ -199,8 +250,12 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     assert all(f["iterations"] == DEMO_FIT_STEPS and f["parameters"] != f["initial"] for f in fits.values())
     renders = stages["render"]["renders"]
 
-    assert len(renders) == 6 * len(MODELS) and {r["material"] for r in renders} == {"silk", "cotton"}
+    shots = len(demo_session.SAMPLE_SHOTS)  # 16 a material
+    assert len(renders) == shots * len(MODELS) and {r["material"] for r in renders} == {"silk", "cotton"}
     assert {r["model"] for r in renders} == set(MODELS)
+    # the fit's evaluation renders are the render stage's: catalogued under their job's key, found unchanged
+    assert {r["status"] for r in renders if r["material"] == "cotton"} == {"unchanged"}
+    assert {r["status"] for r in renders if r["material"] == "silk"} == {"rendered"}
     assert all(r["spp"] == 16 and r["fibers_kept"] > 0 for r in renders)
     # each model renders cotton with its own fit; silk, not fitted, with the preset's parameters
     for model, fitted in fits.items():
@@ -208,13 +263,14 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     assert {r["fit_id"] for r in renders if r["material"] == "silk"} == {None}
     assert "[demo] compare:" in result.stderr
     comparisons = stages["compare"]["comparisons"]
-    assert len(comparisons) == 6 * len(MODELS) and {c["status"] for c in comparisons} == {"compared"}
+    assert len(comparisons) == shots * len(MODELS) and {c["status"] for c in comparisons} == {"compared"}
     assert {(a["material"], a["split"]) for a in stages["compare"]["aggregates"]} == {
         (m, s) for m in ("silk", "cotton") for s in ("fit", "holdout")
     }
-    # The photographs are the truth model's, not any model's: no comparison is near exact. The fitted
-    # material's colour is much closer than the unfitted one's (fiber model, held out: 5.2 against 12.6).
-    assert min(c["rmse"] for c in comparisons) > 0.05
+    # The photographs are the truth model's, not any model's: no comparison is near exact, even at the yarn
+    # scale (measured: at least 0.064 relative, ΔE00 2.1). The fitted material's colour is much closer than
+    # the unfitted one's (fiber model, held out: 4.5 against 20.1).
+    assert min(c["yarn_scale_error"] for c in comparisons) > 0.03 and min(c["delta_e"] for c in comparisons) > 1.0
     colour = {(a["material"], a["model"], a["split"]): a["delta_e"] for a in stages["compare"]["aggregates"]}
     assert colour["cotton", "fiber", "holdout"] < 0.5 * colour["silk", "fiber", "holdout"]
     with Workspace(workspace) as ws:
@@ -222,7 +278,8 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
             "SELECT r.width, r.height, i.width, i.height, r.object_sha256 FROM renders r"
             " JOIN images i ON r.image_id = i.id"
         ).fetchall()
-        assert len(rows) == 6 * len(MODELS) + 3 * len(MODELS)  # and each fit's evaluation render of each cotton shot
+        # silk's renders and the fits' evaluation renders of cotton, which the render stage found unchanged
+        assert len(rows) == shots * len(MODELS)
         for render_w, render_h, image_w, image_h, sha in rows:
             assert (render_w, render_h) == (image_w, image_h)  # the photograph's own pixel grid
             image = ws.objects.get(sha)["RGB"]

@@ -29,7 +29,7 @@ GREY = 0.25  # the synthetic sample shots' uniform scene (a fifth of the full we
 def _dot_grid(width: int, height: int, sigma_px: float) -> tuple[np.ndarray, list[tuple[float, float]]]:
     """Gaussian dots on a grid, kept clear of the edges (H x W x 3), and their centres (x, y), OpenCV pixels."""
     rows, cols = np.mgrid[0:height, 0:width].astype(np.float64)
-    spacing = width / 10
+    spacing = width / 6
     margin = 4 * sigma_px + 3
     xs, ys = np.arange(margin, width - margin, spacing), np.arange(margin, height - margin, spacing)
     centres = [(x, y) for y in ys for x in xs]
@@ -48,7 +48,7 @@ def _centroid(image: np.ndarray, x: float, y: float, radius: int) -> tuple[float
 def test_the_demo_lens_distorts_a_grid_and_ingest_puts_it_back(binning):
     """A dot grid rendered through the lens's pinhole, distorted by the demo's lens (`distort_linear_image`) and
     undistorted by ingest (`undistort_linear_image`, the intrinsics scaled to the image) lands where it was to
-    0.1 px, where the lens alone moved the dots by more than a pixel."""
+    0.05 px, where the lens alone moved the dots by up to half a photosite (a photosite at the corners)."""
     height, width = demo.RAW_SIZE[0] // binning, demo.RAW_SIZE[1] // binning
     sigma = 3.0 / binning
     grid, centres = _dot_grid(width, height, sigma)
@@ -57,13 +57,13 @@ def test_the_demo_lens_distorts_a_grid_and_ingest_puts_it_back(binning):
     radius = int(3 * sigma + 2)
     moved = [math.dist(_centroid(distorted, x, y, radius), (x, y)) for x, y in centres]
     errors = [math.dist(_centroid(back, x, y, radius), (x, y)) for x, y in centres]
-    assert max(moved) > 0.8 / binning  # a mild barrel lens: about 2 photosites at the frame's corners
-    assert max(errors) < 0.1
+    assert max(moved) > 0.4 / binning  # a mild barrel lens: 1 % (a photosite) at the frame's corners
+    assert max(errors) < 0.05 and max(errors) < max(moved) / 8
     # The lens's own maps: the corners pulled inward, about the principal point (+3, -2) photosites off centre.
     map_x, map_y = lens_distortion_maps(demo.LENS, demo.RAW_SIZE[::-1])
     # A barrel lens's corners reach past the pinhole frame
     assert map_x[0, 0] < 0 and map_y[0, 0] < 0 and map_x[-1, -1] > demo.RAW_SIZE[1] - 1
-    assert 1.8 < math.hypot(map_x[-1, 0] - 0, map_y[-1, 0] - (demo.RAW_SIZE[0] - 1)) < 2.6
+    assert 0.9 < math.hypot(map_x[-1, 0] - 0, map_y[-1, 0] - (demo.RAW_SIZE[0] - 1)) < 1.4
     assert (demo.LENS.cx, demo.LENS.cy) == ((demo.RAW_SIZE[1] - 1) / 2 + 3, (demo.RAW_SIZE[0] - 1) / 2 - 2)
 
 
@@ -99,10 +99,12 @@ def test_every_shot_ingests_with_its_flat_its_bracket_and_its_lens(lab_session):
     outcomes = {outcome.file: outcome for outcome in report.shots}
     assert set(outcomes) == set(demo.capture_files()) - {m for ms in demo.BRACKETS.values() for m, _ in ms}
     assert {outcome.status for outcome in outcomes.values()} == {"ingested"}, [o.error for o in outcomes.values()]
-    for file, *_, exposure in demo.SAMPLE_SHOTS:
-        assert outcomes[file].flat == demo.flat_of(exposure), file  # the flat at the shot's own aperture
+    for file, _, _, layout, exposure in demo.SAMPLE_SHOTS:
+        # the flat at the shot's own aperture and camera position
+        assert outcomes[file].flat == demo.flat_of(exposure, layout.camera_elevation_deg), file
         assert outcomes[file].f_number == pytest.approx(exposure.f_number, rel=1e-6), file
-    assert {demo.flat_of(exposure) for *_, exposure in demo.SAMPLE_SHOTS} == {file for file, _ in demo.SAMPLE_FLATS}
+    used = {demo.flat_of(exposure, layout.camera_elevation_deg) for *_, layout, exposure in demo.SAMPLE_SHOTS}
+    assert used == {file for file, *_ in demo.SAMPLE_FLATS}
     assert outcomes["chart.dng"].flat == demo.CHART_FLAT[0]
     assert outcomes["silk_01.dng"].bracket == ["silk_01_m1.dng", "silk_01_m2.dng"]
     session = load_session(folder)
@@ -157,22 +159,24 @@ def test_the_flats_take_the_vignetting_out_of_the_photographs(lab_session):
 
 def test_the_flats_are_well_exposed_and_far_less_noisy_than_the_photographs(lab_session):
     """Each flat at 50-70 % of the raw range, nothing clipped; its gain map's noise (flat_field's two-halves
-    measure) far below FLAT_MAX_NOISE and below the per-pixel noise of every photograph it divides (the demo
+    measure) half FLAT_MAX_NOISE or less and a fifth or less of the per-pixel noise of every photograph it divides (the demo
     camera's closed form at the photograph's mean, per output pixel)."""
     folder, _, images, _ = lab_session
     session = load_session(folder)
     shots = {shot.file: shot for shot in session.shots}
-    for file, exposure in (*demo.SAMPLE_FLATS, demo.CHART_FLAT):
+    for file, *_, exposure in (*demo.SAMPLE_FLATS, demo.CHART_FLAT):
         dark = folder / "dark_100_60.dng" if exposure.exposure_s == demo.REFERENCE.exposure_s else None
         decoded = _decoded(folder / file, dark=dark)
         height, width = decoded.clipped.shape
         flat = flat_field_from_image(decoded, sample_centre_pixel(shots[file].flat_camera, (width, height)), name=file)
         assert decoded.clipped_fraction == 0 and 0.5 <= max(flat.level) <= 0.7, (file, flat.level)
-        assert flat.noise < FLAT_MAX_NOISE / 4, (file, flat.noise)
-        divided = [(name, e) for name, *_, e in demo.SAMPLE_SHOTS if demo.flat_of(e) == file]
+        assert flat.noise < FLAT_MAX_NOISE / 2, (file, flat.noise)  # 160 x 120: twice a 320 x 240 flat's
+        divided = [(name, e) for name, _, _, layout, e in demo.SAMPLE_SHOTS
+                   if demo.flat_of(e, layout.camera_elevation_deg) == file]  # fmt: skip
         divided = divided or [("chart.dng", demo.REFERENCE)]
         for name, shot_exposure in divided:
-            assert flat.noise < sensor_noise(images[name], shot_exposure) / 10, (file, name)
+            # a fifth at most: it adds at most 2 % to the photograph's own noise
+            assert flat.noise < sensor_noise(images[name], shot_exposure) / 5, (file, name)
 
 
 def test_the_shipped_captures_copy_carries_the_flats_and_the_bracket(lab_session, tmp_path):
@@ -182,7 +186,7 @@ def test_the_shipped_captures_copy_carries_the_flats_and_the_bracket(lab_session
         copied = demo.copy_shipped_captures(folder, tmp_path / "copy")
         for name in ("session.toml", "settings.json", *demo.capture_files()):
             assert (copied / name).read_bytes() == (folder / name).read_bytes(), name
-        assert {"flat_f8.dng", "flat_chart.dng", "silk_01_m2.dng"} <= set(demo.capture_files())
+        assert {"flat_f8.dng", "flat_low_f8.dng", "flat_chart.dng", "silk_01_m2.dng"} <= set(demo.capture_files())
         (tmp_path / "partial").mkdir()
         for name in ("session.toml", "settings.json", *demo.capture_files()):
             if name != "flat_f11.dng":
@@ -225,7 +229,8 @@ def test_the_silk_bracket_keeps_the_glints_its_shot_clips(tmp_path):
     reference = Exposure(demo.REFERENCE.iso, demo.REFERENCE.exposure_s, demo.REFERENCE.f_number)
     scale = exposure_scale(Exposure(exposure.iso, exposure.exposure_s, exposure.f_number), reference)
     alone = undistort_linear_image(_decoded(folder / "silk_01.dng", scale=scale), demo.LENS)
-    assert exposure.exposure_s > 1.99 * max(e.exposure_s for _, e in demo.BRACKETS["silk_01.dng"])  # the brightest
+    # the brightest, by a stop (1/13 s against 1/25: standard shutter times)
+    assert exposure.exposure_s > 1.9 * max(e.exposure_s for _, e in demo.BRACKETS["silk_01.dng"])
     assert alone.clipped_fraction > 0.01  # its glints clip
     assert merged.clipped_fraction == pytest.approx(float(merged_clipped.mean()))
     assert merged.clipped_fraction < 0.5 * alone.clipped_fraction

@@ -190,6 +190,7 @@ def test_one_light_gives_a_fit_with_a_warning_naming_what_it_could_not_identify(
     assert result.weak and set(result.weak) <= {FIT_SPACES["fiber"].slot_label(s) for s in FIT_SPACES["fiber"].slots}
     (warning,) = [w for w in result.warnings() if "hardly constrain" in w]
     assert all(label in warning for label in result.weak)
+    assert result.back_lit_targets == 0 and "back-lit ones for transmission" in warning
     for mean, error in result.weak.values():
         assert abs(mean) < 2 * error
 

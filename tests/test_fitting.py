@@ -211,3 +211,16 @@ def test_stochastic_steps_render_their_share_of_the_targets_in_turn(monkeypatch)
     assert len(result.steps) == 5
     with pytest.raises(ValueError, match="targets per step 0"):
         FitSettings(targets_per_step=0)
+
+
+def test_the_weak_parameter_warning_asks_for_back_lit_shots_only_where_the_fit_had_none():
+    from fit.fitting import FitResult
+
+    weak = {"beta_tt_deg": (1e-4, 3e-4)}
+    front_only = FitResult(model="fiber", parameters={}, initial={}, settings=FitSettings(spp=4), weak=weak)
+    (line,) = front_only.warnings()
+    assert "hardly constrain beta_tt_deg" in line and "back-lit ones for transmission" in line
+    seen_through = FitResult(model="fiber", parameters={}, initial={}, settings=FitSettings(spp=4), weak=weak,
+                             back_lit_targets=3)  # fmt: skip
+    (line,) = seen_through.warnings()
+    assert "back-lit" not in line and "--spp, 4 now" in line

@@ -89,7 +89,7 @@ def test_browse_expose_flip_compare_and_zoom(gallery, browser):
     page.screenshot(path=str(OUTPUT / "1-session.png"), full_page=True)
     page.click("h2 >> text=silk")
     page.wait_for_selector("#configurations .card")
-    assert page.locator("#configurations .card").count() == 3
+    assert page.locator("#configurations .card").count() == 16  # silk's 8 fit and 8 held-out shots
     page.screenshot(path=str(OUTPUT / "2-material.png"), full_page=True)
     page.locator("#configurations .card").first.click()
     page.wait_for_selector('#viewer[data-ready="1"]', timeout=30000)

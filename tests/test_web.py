@@ -42,7 +42,7 @@ def test_navigation_sessions_materials_configurations_shot_calibration(client, d
         assert f'href="/s/demo/m/{material}"' in session.text
     assert session.text.count('<tr class="holdout">') == 2 * len(MODELS)  # one held-out row per material and model
     material = client.get("/s/demo/m/silk")
-    assert material.status_code == 200 and material.text.count('class="card ') == 3
+    assert material.status_code == 200 and material.text.count('class="card ') == 16  # silk's 8 + 8 shots
     shot_id = sample_rows(demo_workspace)[0]["shot_id"]
     shot = client.get(f"/s/demo/shot/{shot_id}")
     assert shot.status_code == 200 and shot.text.count('class="pane-canvas"') == 1 + len(MODELS)  # photo + models
@@ -60,15 +60,15 @@ def test_the_api_serves_the_same_data_sorted_filtered_and_paginated(client, monk
     assert errors["fit"]["flip"] is not None and errors["holdout"]["flip"] is not None
     by_flip = client.get("/api/s/demo/m/silk?sort=flip&order=desc").json()
     flips = [item["metrics"]["fiber"]["flip"] for item in by_flip["items"]]
-    assert flips == sorted(flips, reverse=True) and len(flips) == 3
+    assert flips == sorted(flips, reverse=True) and len(flips) == 16
     held_out = client.get("/api/s/demo/m/silk?split=holdout").json()
-    assert {item["split"] for item in held_out["items"]} == {"holdout"} and held_out["total"] == 1
+    assert {item["split"] for item in held_out["items"]} == {"holdout"} and held_out["total"] == 8
     assert client.get("/api/s/demo/m/silk?sort=colour").status_code == 400
     assert client.get("/api/s/demo/m/silk?page=x").status_code == 400
-    monkeypatch.setattr(gallery_data, "PAGE_SIZE", 2)
-    first, second = (client.get(f"/api/s/demo/m/silk?page={n}").json() for n in (1, 2))
-    assert (first["pages"], len(first["items"]), len(second["items"])) == (2, 2, 1)
-    assert {i["shot_id"] for i in first["items"]}.isdisjoint(i["shot_id"] for i in second["items"])
+    monkeypatch.setattr(gallery_data, "PAGE_SIZE", 6)
+    first, third = (client.get(f"/api/s/demo/m/silk?page={n}").json() for n in (1, 3))
+    assert (first["pages"], len(first["items"]), len(third["items"])) == (3, 6, 4)
+    assert {i["shot_id"] for i in first["items"]}.isdisjoint(i["shot_id"] for i in third["items"])
     assert client.get("/api/sessions").json()["sessions"][0]["name"] == "demo"
     assert len(client.get("/api/s/demo/calibration").json()["patches"]) == 24
 

@@ -108,6 +108,24 @@ def yarn_period_px(configuration, fabric: str, width_px: int) -> float:
     return configuration.yarn_period_px(width_px / OUTPUT_BINNING, preset(fabric).weave.yarn_spacing_m)
 
 
+def meter_exposures(folder: str | Path, truth: TruthSettings, *, raw_size: tuple[int, int] | None = None) -> dict:
+    """Each sample shot's metered exposure (`swatchlab.demo.session.metered_exposure`, at its ISO and aperture in
+    `SAMPLE_SHOTS`) from one truth render of the session written into `folder`, by file; the bracketed shot two
+    stops over its meter. What `SAMPLE_EXPOSURES` holds, measured."""
+    from swatchlab.demo import session
+
+    folder = Path(folder)
+    session.write_manifest(folder)
+    images = session.truth_images(folder, truth, raw_size=raw_size or session.RAW_SIZE)
+    metered = {}
+    for file, *_, exposure in session.SAMPLE_SHOTS:
+        chosen = session.metered_exposure(images[file], exposure.iso, exposure.f_number)
+        if file == session.BRACKETED:
+            chosen = replace(chosen, exposure_s=session.nearest_shutter_s(4 * chosen.exposure_s))
+        metered[file] = chosen
+    return metered
+
+
 def write_demo_captures(folder: str | Path, truth: TruthSettings | dict[str, TruthSettings], *,
                         raw_size: tuple[int, int] | None = None, progress=print) -> dict:  # fmt: skip
     """Render the demo session into `folder` (the manifest, the chart, the dark frame, the flats, every sample
@@ -134,12 +152,13 @@ def write_demo_captures(folder: str | Path, truth: TruthSettings | dict[str, Tru
     images = {file: 0.5 * (first[file] + second[file]) for file in first}
     session.write_captures(folder, images)
     photos = {}
-    for file, material, split, _, exposure in session.SAMPLE_SHOTS:
+    for file, material, split, layout, exposure in session.SAMPLE_SHOTS:
         period, prominence = weave_period_px(images[file])
         through_optics = [_optics(image, exposure) for image in (first[file], second[file])]
         photos[file] = {
             "material": material,
             "split": split,
+            "layout": {**asdict(layout), "back_lit": layout.back_lit},
             "exposure": {"iso": exposure.iso, "exposure_s": exposure.exposure_s, "f_number": exposure.f_number},
             "render_noise": relative_noise(first[file], second[file]),
             "render_noise_median": median_relative_noise(first[file], second[file]),
