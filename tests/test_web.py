@@ -43,6 +43,7 @@ def test_navigation_sessions_materials_configurations_shot_calibration(client, d
     assert session.text.count('<tr class="holdout">') == 2 * len(MODELS)  # one held-out row per material and model
     material = client.get("/s/demo/m/silk")
     assert material.status_code == 200 and material.text.count('class="card ') == 16  # silk's 8 + 8 shots
+    assert material.text.count('<span class="back-lit">back-lit</span>') == 6
     shot_id = sample_rows(demo_workspace)[0]["shot_id"]
     shot = client.get(f"/s/demo/shot/{shot_id}")
     assert shot.status_code == 200 and shot.text.count('class="pane-canvas"') == 1 + len(MODELS)  # photo + models
@@ -61,6 +62,10 @@ def test_the_api_serves_the_same_data_sorted_filtered_and_paginated(client, monk
     by_flip = client.get("/api/s/demo/m/silk?sort=flip&order=desc").json()
     flips = [item["metrics"]["fiber"]["flip"] for item in by_flip["items"]]
     assert flips == sorted(flips, reverse=True) and len(flips) == 16
+    # each card says where light and camera stood: 3 of each split's 8 shots lit from under the sample
+    lit = [item["lighting"] for item in by_flip["items"]]
+    assert sum(light["back_lit"] for light in lit) == 6 and all(light["back_lit"] == (light["light_deg"] < 0) for light in lit)
+    assert {light["camera_deg"] for light in lit} == {54, 30}
     held_out = client.get("/api/s/demo/m/silk?split=holdout").json()
     assert {item["split"] for item in held_out["items"]} == {"holdout"} and held_out["total"] == 8
     assert client.get("/api/s/demo/m/silk?sort=colour").status_code == 400

@@ -95,6 +95,28 @@ def materials(workspace: Workspace, session: str) -> dict:
             "materials": result}  # fmt: skip
 
 
+def lighting(configuration) -> dict | None:
+    """A shot's light and camera as a card shows them: elevations over the sample's plane (degrees, rounded;
+    negative: the light under the sample) and whether it is back-lit (the photograph shows transmitted light).
+
+    >>> from configuration import Camera, Light, Spectrum
+    >>> from configuration import Configuration
+    >>> shot = Configuration(camera=Camera((0, -1, 1), (0, 0, 0), (0, 0, 1), 5.0),
+    ...                      light=Light((1, 0, -1), Spectrum("d65"), 1.0))
+    >>> lighting(shot)
+    {'light_deg': -45, 'camera_deg': 45, 'back_lit': True}
+    """
+    if configuration is None or configuration.light is None:
+        return None
+
+    def elevation(point) -> int:
+        x, y, z = point
+        return round(math.degrees(math.atan2(z, math.hypot(x, y))))
+
+    light = elevation(configuration.light.position)
+    return {"light_deg": light, "camera_deg": elevation(configuration.camera.position), "back_lit": light < 0}
+
+
 def configurations(workspace: Workspace, session: str, material: str, *, sort: str = "shot", model: str | None = None,
                    descending: bool = False, split: str | None = None, page: int = 1) -> dict:  # fmt: skip
     """One material's shots with each model's metrics: sorted (by shot order or a metric of one model),
@@ -118,7 +140,7 @@ def configurations(workspace: Workspace, session: str, material: str, *, sort: s
         items.append({
             "shot_id": row.shot_id, "file": row.file, "split": row.split, "index": row.shot_index,
             "photo": photo, "calibrated": calibrated, "width": row.width, "height": row.height,
-            "metrics": {m: by_model[m].metrics for m in by_model},
+            "metrics": {m: by_model[m].metrics for m in by_model}, "lighting": lighting(row.configuration),
         })  # fmt: skip
     if sort != "shot":
         missing = math.inf if (not METRICS[sort].lower_is_better) == descending else -math.inf
