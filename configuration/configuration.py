@@ -180,6 +180,11 @@ class Configuration:
     sample: SamplePlacement | None = None
     chart: ChartPlacement | None = None
 
+    @property
+    def back_lit(self) -> bool:
+        """The light stands under the sample's plane (z < 0): the camera sees the light the fabric transmits."""
+        return self.light.position[2] < 0
+
     def pixel_footprint_m(self, width: int) -> float:
         """The width one pixel of an image `width` pixels wide sees at the sample's centre (the origin), across
         the line of sight: distance x 2 tan(fov / 2) / width, the field of view horizontal. Along a tilted

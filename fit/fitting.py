@@ -117,7 +117,7 @@ def fit(
                        loss=settings.loss)  # fmt: skip
     result = FitResult(model=model, parameters={**base, **from_vector(x, kind, space)}, initial=dict(base),
                        settings=settings, variant=mi.variant(),
-                       back_lit_targets=sum(t.configuration.light.position[2] < 0 for t in targets))  # fmt: skip
+                       back_lit_targets=sum(t.configuration.back_lit for t in targets))  # fmt: skip
     adam = Adam(
         settings.learning_rate,
         settings.iterations,

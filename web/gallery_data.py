@@ -113,8 +113,8 @@ def lighting(configuration) -> dict | None:
         x, y, z = point
         return round(math.degrees(math.atan2(z, math.hypot(x, y))))
 
-    light = elevation(configuration.light.position)
-    return {"light_deg": light, "camera_deg": elevation(configuration.camera.position), "back_lit": light < 0}
+    return {"light_deg": elevation(configuration.light.position), "camera_deg": elevation(configuration.camera.position),
+            "back_lit": configuration.back_lit}  # fmt: skip
 
 
 def configurations(workspace: Workspace, session: str, material: str, *, sort: str = "shot", model: str | None = None,
