@@ -24,7 +24,7 @@ seconds after a warm-up render of the same scene (kernels compile once):
    recovery's: c_tt 0.85-0.94) and at the domain's bright corner (every u = 1),
    each depth's mean over unbounded paths' (the presets' -1: Russian roulette
    ends them) at the same spp and seeds, its noise, and its render seconds at
-   preview's voxels (`depth_bias`).
+   the presets' grid (`depth_bias`).
 
 Two errors: the relative RMS error per pixel (render noise and bias
 together: what a gallery shows), and the relative error of the sample region's
@@ -322,7 +322,7 @@ def main() -> None:
         "--time-divisor",
         type=int,
         default=1,
-        help="time each preset at its own spp divided by this (the volume models' final is slow)",
+        help="time each preset at its own spp divided by this (cheaper where the time grows as the spp)",
     )
     parser.add_argument("--models", nargs="+", choices=MODELS, default=list(MODELS), help="the presets' models")
     parser.add_argument("--materials", nargs="+", choices=MATERIALS, default=list(MATERIALS),

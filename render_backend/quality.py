@@ -1,8 +1,8 @@
-"""Quality presets: the speed/accuracy dials of a render (samples, path depth, fiber density, voxels), by name.
+"""Quality presets: the speed/accuracy dials of a render by name; today they differ only in samples per pixel.
 
 A preset may trade noise for time, not the answer: its sample region's mean
 radiance within 3% of final quality's at equal samples per pixel (measured in
-`benchmarks/trade_curves.py --dials presets`, asserted for the fiber model in
+`benchmarks/trade_curves.py --dials presets`, asserted for every model in
 `tests/test_quality_bias.py`; README, "Speed against accuracy"). Measured
 (cotton, front-lit, equal spp, common random numbers):
 
@@ -17,11 +17,14 @@ radiance within 3% of final quality's at equal samples per pixel (measured in
   x0.66 back-lit; depth 24 x0.99 and x0.87; the volume models alike (x0.76 at
   12 for Volume/microflake's corner). Unbounded paths cost what depth 12 did,
   within the machine's noise (`benchmarks/trade_curves.py --dials depth`);
-- the volume models' voxel size and optical-depth cap still move their answer
-  (100 um voxels: microflake x1.22 of 25 um; a cap of 4 instead of 8 at
-  25 um: Volume/BCSDF x0.96). Sharing final's (25 um, 8) would hold the bound
-  at about 16 times the old preview's majorant, so every volume ray's cost; not
-  done here, see the README.
+- the volume models' grid (100 um voxels, optical depth capped at 2 across one) is the same in every
+  preset: it is part of those models, not a speed dial. Finer grids moved the answer (25 um voxels: the
+  microflake medium x0.83 as bright as 100 um's; a cap of 4 instead of 8 at 25 um: Volume/BCSDF x0.96),
+  and no per-voxel correction removed it (`benchmarks/voxel_bias.py`). Sharing final's old grid (25 um,
+  cap 8) would have cost about 15 times a volume ray (Mitsuba's media take one majorant, the densest
+  voxel's), so every preset has the old preview's. A fit of a volume model is then a fit at this grid
+  whatever the preset, and its parameters render the same at any preset. Benchmarks move the grid with
+  `dataclasses.replace` (`trade_curves.py --dials voxel`).
 """
 
 from __future__ import annotations
@@ -49,13 +52,19 @@ class Quality:
             raise ValueError(f"quality {self.name!r}: max_depth {self.max_depth}: expected -1 (unbounded) or at least 1")
 
 
+VOLUME_VOXEL_SIZE_M = 100e-6  # the volume models' grid, the same at every preset (above)
+VOLUME_MAX_VOXEL_OPTICAL_DEPTH = 2.0
+
 QUALITIES: dict[str, Quality] = {
-    q.name: q
-    for q in (
-        Quality("preview", spp=16, max_depth=-1, fiber_density=1.0, voxel_size_m=100e-6, max_voxel_optical_depth=2.0),
-        Quality("standard", spp=64, max_depth=-1, fiber_density=1.0, voxel_size_m=50e-6, max_voxel_optical_depth=4.0),
-        Quality("final", spp=256, max_depth=-1, fiber_density=1.0, voxel_size_m=25e-6, max_voxel_optical_depth=8.0),
+    name: Quality(
+        name,
+        spp=spp,
+        max_depth=-1,
+        fiber_density=1.0,
+        voxel_size_m=VOLUME_VOXEL_SIZE_M,
+        max_voxel_optical_depth=VOLUME_MAX_VOXEL_OPTICAL_DEPTH,
     )
+    for name, spp in (("preview", 16), ("standard", 64), ("final", 256))
 }
 
 

@@ -196,6 +196,25 @@ def test_one_light_gives_a_fit_with_a_warning_naming_what_it_could_not_identify(
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("model", ["fiber", "volume-bcsdf", "microflake"])
+def test_a_fit_at_preview_is_the_fit_at_final_for_every_model(model):
+    """The presets differ only in spp and a fit's steps render at its own `--spp`, so the preset moves no
+    parameter (README, "A fit at preview, judged at final"): up to the float32 order of the gradients' sums,
+    as between two repeats. Until 23 Dec the volume models' final had 25 um voxels against preview's 100 um,
+    whose renders differed by x1.21-1.31, and their fits differed with them."""
+    space = FIT_SPACES[model]
+    targets = synthetic_targets(COTTON, "cotton", apparatus=[(60, 90, 60), (60, 90, -40)], resolution=TINY,
+                                spp=32, model=model)  # fmt: skip
+    start = _perturbed(space, {**COTTON, **space.start(COTTON)}, 0.1)
+    preview, final = (fit(targets, "cotton", start, FitSettings(iterations=2, spp=4, quality=quality), model=model)
+                      for quality in ("preview", "final"))  # fmt: skip
+    u_preview, u_final = (to_vector(result.unrounded, "rescaled", space) for result in (preview, final))
+    print(model, "largest difference (rescaled units):", np.abs(u_preview - u_final).max())
+    assert np.abs(u_preview - u_final).max() < 1e-2 * ROUNDING_UNIT
+    assert np.abs(u_preview - to_vector(start, "rescaled", space)).max() > 100 * ROUNDING_UNIT  # the steps moved
+
+
+@pytest.mark.slow
 def test_a_repeated_fit_gives_the_same_parameters_and_the_same_evaluation_render():
     """Repeats differ only in the float32 order of the gradients' sums: a few float32 ulps (measured up to
     1.5e-7 in rescaled units beside another busy worker). Rounded to ROUNDING_UNIT they are the same unless a

@@ -8,8 +8,9 @@ presets (preview: a quarter of the fibers, four times as wide, x1.46; paths cut 
 cotton case failed at 1.325 +- 0.011 times final's. Each case runs at the known parameters and at the domain's
 bright corner (every u = 1), where light lives longest: a fixed path depth that passes at the known parameters
 fails there (depth 12: x0.66 of unbounded, fiber model, back-lit), so the presets' paths are unbounded. The
-volume models' presets do not hold the bound yet (their voxel size and optical-depth cap, README): only their
-path depth is asserted, at preview's voxels.
+volume models' presets once differed in voxel size and optical-depth cap (100 um voxels rendered the microflake
+medium x1.21 as bright as 25 um's); they now share one grid, and the same test holds them to the bound. Their
+paths are also held, at the corner, against paths 256 bounces long.
 """
 
 from dataclasses import replace
@@ -59,20 +60,21 @@ def region_means(configuration, model: str, material: str, quality, scenes: Scen
 @pytest.mark.parametrize("parameters", PARAMETERS)
 @pytest.mark.parametrize("lighting", CONFIGURATIONS)
 @pytest.mark.parametrize("material", ["cotton", "silk"])
-def test_every_preset_keeps_the_fiber_models_mean_radiance_within_3_percent_of_final(material, lighting, parameters):
+@pytest.mark.parametrize("model", ["fiber", "volume-bcsdf", "microflake"])
+def test_every_preset_keeps_each_models_mean_radiance_within_3_percent_of_final(model, material, lighting, parameters):
     configuration = apparatus_configuration(*CONFIGURATIONS[lighting])
     scenes = SceneCache()
-    final = region_means(configuration, "fiber", material, QUALITIES["final"], scenes, PARAMETERS[parameters])
+    final = region_means(configuration, model, material, QUALITIES["final"], scenes, PARAMETERS[parameters])
     assert min(final) > 0
     # Presets whose dials (all but spp) agree render the same image at equal spp: measured once.
     measured = {dials(QUALITIES["final"]): final}
     for name, quality in QUALITIES.items():
         if dials(quality) not in measured:
-            measured[dials(quality)] = region_means(configuration, "fiber", material, quality, scenes,
+            measured[dials(quality)] = region_means(configuration, model, material, quality, scenes,
                                                     PARAMETERS[parameters])  # fmt: skip
         ratios = [m / f for m, f in zip(measured[dials(quality)], final, strict=True)]
         ratio, noise = float(np.mean(ratios)), abs(ratios[0] - ratios[1]) / 2
-        print(f"{material} {lighting} {parameters} {name}: mean / final's {ratio:.4f} +- {noise:.4f}")
+        print(f"{model} {material} {lighting} {parameters} {name}: mean / final's {ratio:.4f} +- {noise:.4f}")
         assert abs(ratio - 1) < BOUND, f"{name}: mean radiance {ratio:.3f} x final's (noise {noise:.4f})"
         assert noise < BOUND / 3, f"{name}: the ratio's noise {noise:.4f} does not resolve a {BOUND:.0%} bound"
 
@@ -81,7 +83,7 @@ def test_every_preset_keeps_the_fiber_models_mean_radiance_within_3_percent_of_f
 @pytest.mark.parametrize("lighting", CONFIGURATIONS)
 @pytest.mark.parametrize("model", ["volume-bcsdf", "microflake"])
 def test_no_presets_path_depth_moves_a_volume_models_mean_at_the_bright_corner(model, lighting):
-    """Each preset's path depth, at preview's voxels, against paths 256 bounces long (16 x 12, 16 spp: the
+    """Each preset's path depth, at the presets' grid, against paths 256 bounces long (16 x 12, 16 spp: the
     depth's bias does not need the pixels). Depth 12 rendered Volume/microflake's corner x0.76 back-lit (64 x 48,
     `trade_curves.py --dials depth`), and x0.79-0.80 in this test."""
     configuration = apparatus_configuration(*CONFIGURATIONS[lighting])
