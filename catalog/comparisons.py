@@ -40,7 +40,9 @@ class Comparisons:
         if set(objects) != set(COMPARISON_IMAGES):
             raise ValueError(f"comparison objects {sorted(objects)}: expected {', '.join(COMPARISON_IMAGES)}")
         db = self.database
-        values = {**asdict(record), "aligned": int(record.aligned)}
+        removed = record.spectrum_noise_removed
+        values = {**asdict(record), "aligned": int(record.aligned),
+                  "spectrum_noise_removed": None if removed is None else int(removed)}  # fmt: skip
         values.update({f"{name}_sha256": sha for name, (sha, _) in objects.items()})
         with db.transaction():
             db.register_objects(objects.values())

@@ -152,6 +152,9 @@ class ComparisonRecord:
     yarn_scale_error: float | None = field(default=None, kw_only=True)
     histogram_distance: float | None = field(default=None, kw_only=True)
     spectrum_distance: float | None = field(default=None, kw_only=True)
+    # Whether the spectrum distance took the render's noise out (`compare.texture`); None in a
+    # comparison made before (catalogue schema 8).
+    spectrum_noise_removed: bool | None = field(default=None, kw_only=True)
 
     @property
     def metrics(self) -> dict[str, float]:
@@ -358,7 +361,9 @@ class StoredComparison(ComparisonRecord):
 
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> StoredComparison:
-        return _from_row(cls, row, aligned=bool(row["aligned"]))
+        removed = row["spectrum_noise_removed"]
+        return _from_row(cls, row, aligned=bool(row["aligned"]),
+                         spectrum_noise_removed=None if removed is None else bool(removed))  # fmt: skip
 
     @property
     def images(self) -> dict[str, str]:

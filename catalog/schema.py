@@ -189,6 +189,11 @@ MIGRATIONS: tuple[str, ...] = (
     PRAGMA writable_schema = RESET;
     ALTER TABLE images ADD COLUMN flat_image_id INTEGER REFERENCES images(id);
     """,
+    # 8 -> 9: whether a comparison's spectrum distance took the render's noise out of its spectrum (1), or was
+    # computed without the render's noise image (0: a render stored before renders kept one); NULL before.
+    """
+    ALTER TABLE comparisons ADD COLUMN spectrum_noise_removed INTEGER;
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)

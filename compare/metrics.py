@@ -57,6 +57,7 @@ class Metrics:
     yarn_scale_px: float | None = None
     yarn_scale_error: float | None = None
     spectrum_distance: float | None = None
+    spectrum_noise_removed: bool = False  # the render's noise image was taken out of its spectrum (`spectrum_distance`)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -139,9 +140,11 @@ def delta_e_mean_colour(photo: np.ndarray, render: np.ndarray, usable: np.ndarra
 
 
 def compare_images(photo: np.ndarray, render: np.ndarray, usable: np.ndarray, *, epsilon: float = RELATIVE_EPSILON,
-                   yarn_scale_px: float | None = None) -> tuple[Metrics, np.ndarray]:  # fmt: skip
+                   yarn_scale_px: float | None = None,
+                   render_noise: np.ndarray | None = None) -> tuple[Metrics, np.ndarray]:  # fmt: skip
     """(the metrics, the FLIP map) of `render` against `photo` on the `usable` pixels; with `yarn_scale_px` (one
-    yarn period in pixels) the yarn-scale error and the spectrum distance too (`compare.texture`)."""
+    yarn period in pixels) the yarn-scale error and the spectrum distance too (`compare.texture`), the latter
+    without the render's noise where `render_noise` (its noise image) is given."""
     from compare import texture
 
     photo, render = np.asarray(photo, dtype=np.float64), np.asarray(render, dtype=np.float64)
@@ -161,11 +164,13 @@ def compare_images(photo: np.ndarray, render: np.ndarray, usable: np.ndarray, *,
     metrics = Metrics(rmse=rmse, relative_mse=relative, relative_epsilon=epsilon, ssim=similarity,
                       ssim_exposure=exposure, flip=float(flip_error[usable].mean()),
                       delta_e_mean_colour=delta_e_mean_colour(photo, render, usable),
-                      pixels=int(usable.sum()), **_texture_metrics(photo, render, usable, yarn_scale_px))  # fmt: skip
+                      pixels=int(usable.sum()),
+                      **_texture_metrics(photo, render, usable, yarn_scale_px, render_noise))  # fmt: skip
     return metrics, flip_error
 
 
-def _texture_metrics(photo: np.ndarray, render: np.ndarray, usable: np.ndarray, scale: float | None) -> dict:
+def _texture_metrics(photo: np.ndarray, render: np.ndarray, usable: np.ndarray, scale: float | None,
+                     render_noise: np.ndarray | None) -> dict:  # fmt: skip
     """`compare.texture`'s metrics as `Metrics` fields: NaN where the photo's mean luminance is not positive (a
     black frame: they normalise by it), the yarn scale's None without a scale."""
     from compare import texture
@@ -173,7 +178,11 @@ def _texture_metrics(photo: np.ndarray, render: np.ndarray, usable: np.ndarray, 
     lit = float(texture.luminance(photo)[usable].mean()) > 0
     values = {"histogram_distance": texture.histogram_distance(photo, render, usable) if lit else math.nan,
               "yarn_scale_px": scale, "yarn_scale_error": None, "spectrum_distance": None}  # fmt: skip
-    if scale is not None:
-        for name in ("yarn_scale_error", "spectrum_distance"):
-            values[name] = getattr(texture, name)(photo, render, usable, scale_px=scale) if lit else math.nan
+    if scale is not None and lit:
+        values["yarn_scale_error"] = texture.yarn_scale_error(photo, render, usable, scale_px=scale)
+        values["spectrum_distance"] = texture.spectrum_distance(photo, render, usable, scale_px=scale,
+                                                                render_noise=render_noise)  # fmt: skip
+        values["spectrum_noise_removed"] = render_noise is not None
+    elif scale is not None:
+        values["yarn_scale_error"] = values["spectrum_distance"] = math.nan
     return values

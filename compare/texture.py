@@ -32,6 +32,12 @@ _LUMINANCE = np.array(REC709_LUMINANCE)
 # A floor under the radially averaged power (the squared contrast per frequency bin, dimensionless): a render
 # with no texture at all scores a large but finite spectrum distance, and two textureless images score 0.
 SPECTRUM_FLOOR = 1e-12
+# The largest share of a band's power that a render's noise may have for `spectrum_distance` to count the band:
+# the noise-free power is then at least a quarter of the band's, so the noise estimate's error (about 6 % draw to
+# draw, `noise_power`) moves the band's log-ratio by at most about 0.08. Measured on a synthetic texture with
+# noise 0.6 of its mean per pixel: at 0.5 a render with half the photograph's contrast has no band left; at 0.9
+# the right texture scores 0.16 where at 0.75 it scores 0.13 (noise-free: 0.001; a wrong one: 0.7).
+MAX_NOISE_SHARE = 0.75
 # The spectrum's window falls to 0 over this many pixels towards each hole of the usable mask (clipped pixels):
 # a hard edge would spread the texture's power over every frequency, and by how much would depend on its phase.
 HOLE_TAPER_PX = 4.0
@@ -142,6 +148,17 @@ def contrast_periodogram(image: np.ndarray, usable: np.ndarray) -> tuple[np.ndar
     the mask has holes (clipped pixels), a raised-cosine taper to 0 over `HOLE_TAPER_PX` towards each hole.
     The power |FFT|^2 is divided by the sum of the squared window, so that it sums to the windowed contrast's
     variance (Parseval). An image with no positive mean (a black render) has no contrast: zero power."""
+    lum, mask, mean, window = _windowed_luminance(image, usable)
+    contrast = np.where(mask, lum / mean - 1.0, 0.0) if mean > 0 else np.zeros_like(lum)
+    power = np.abs(np.fft.fft2(contrast * window)) ** 2 / max(float(np.sum(window**2)), 1e-300)
+    height, width = lum.shape
+    radius = np.hypot(*np.meshgrid(np.fft.fftfreq(height), np.fft.fftfreq(width), indexing="ij"))
+    return radius, power
+
+
+def _windowed_luminance(image: np.ndarray, usable: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """(luminance, mask, mean luminance over the mask, window) over the usable pixels' bounding box: the
+    periodogram's inputs (`contrast_periodogram`)."""
     image = np.asarray(image, dtype=np.float64)
     usable = np.asarray(usable, dtype=bool)
     if image.ndim != 3 or image.shape[2] != 3 or usable.shape != image.shape[:2]:
@@ -150,8 +167,6 @@ def contrast_periodogram(image: np.ndarray, usable: np.ndarray) -> tuple[np.ndar
         raise MetricInputError("no usable pixel (sample region empty or all clipped)")
     rows, cols = _window(usable)
     lum, mask = luminance(image)[rows, cols], usable[rows, cols]
-    mean = float(lum[mask].mean())
-    contrast = np.where(mask, lum / mean - 1.0, 0.0) if mean > 0 else np.zeros_like(lum)
     height, width = lum.shape
     window = np.outer(np.hanning(height), np.hanning(width)) if min(height, width) > 2 else np.ones_like(lum)
     if not mask.all():
@@ -159,9 +174,25 @@ def contrast_periodogram(image: np.ndarray, usable: np.ndarray) -> tuple[np.ndar
 
         distance = distance_transform_edt(mask)  # to the nearest hole; the Hann window sees to the border
         window = window * (0.5 - 0.5 * np.cos(np.pi * np.clip((distance - 0.5) / HOLE_TAPER_PX, 0.0, 1.0)))
-    power = np.abs(np.fft.fft2(contrast * window)) ** 2 / max(float(np.sum(window**2)), 1e-300)
-    radius = np.hypot(*np.meshgrid(np.fft.fftfreq(height), np.fft.fftfreq(width), indexing="ij"))
-    return radius, power
+    return lum, mask, float(lum[mask].mean()), window
+
+
+def noise_power(render: np.ndarray, noise: np.ndarray, usable: np.ndarray) -> float:
+    """The power that a render's Monte Carlo noise adds at every frequency of its `contrast_periodogram`, from
+    its noise image (`RenderResult.noise_image`: one draw of that noise, uncorrelated with the render).
+
+    Each sample lands in one pixel (a box filter), so the pixels' noise is independent and its expected power
+    is the same at every frequency, however it varies from pixel to pixel: the window-weighted mean of the
+    noise's squared contrast (its luminance over the render's mean; Parseval). One number, estimated from
+    every pixel of the noise image; its own periodogram would be as noisy, band by band, as the noise."""
+    _, mask, mean, window = _windowed_luminance(render, usable)
+    if np.shape(noise) != np.shape(render):
+        raise MetricInputError(f"noise image {np.shape(noise)}: expected the render's shape {np.shape(render)}")
+    if not mean > 0:
+        return 0.0
+    rows, cols = _window(np.asarray(usable, dtype=bool))
+    contrast = np.where(mask, luminance(np.asarray(noise, dtype=np.float64))[rows, cols] / mean, 0.0)
+    return float(np.sum((contrast * window) ** 2)) / max(float(np.sum(window**2)), 1e-300)
 
 
 def radial_power_spectrum(image: np.ndarray, usable: np.ndarray, *,
@@ -204,7 +235,8 @@ def spectrum_bands(scale_px: float, shorter_side: int) -> np.ndarray | None:
     return low * (0.5 / low) ** (np.arange(count + 1) / count)
 
 
-def spectrum_distance(photo: np.ndarray, render: np.ndarray, usable: np.ndarray, *, scale_px: float) -> float:
+def spectrum_distance(photo: np.ndarray, render: np.ndarray, usable: np.ndarray, *, scale_px: float,
+                      render_noise: np.ndarray | None = None) -> float:  # fmt: skip
     """RMS over the half-octave bands from the yarn scale to the Nyquist (`spectrum_bands`) of ln(A_render /
     A_photo), A the radially averaged amplitude spectrum (the square root of the band's mean power,
     `radial_power_spectrum`) of each image's mean-normalised luminance over the usable window
@@ -216,7 +248,19 @@ def spectrum_distance(photo: np.ndarray, render: np.ndarray, usable: np.ndarray,
     |ln k|, a weave of another period the log-ratio at the two periods. Bands, not rings of one FFT sample's
     width: the periodogram of one ring is noisy (chi-square of a few degrees of freedom), a half-octave band
     averages many, and the yarn's octave weighs as much as the fibers'. NaN when there is no band (a yarn
-    period of about a pixel, or a window of a few pixels): nothing to compare at these frequencies."""
+    period of about a pixel, or a window of a few pixels): nothing to compare at these frequencies.
+
+    A render's Monte Carlo noise adds power at every frequency, most of it in the fibers' bands, so a noisy
+    render of the right texture scores as too contrasted, and the noisier model as the worse one. With
+    `render_noise` (the render's noise image) its power (`noise_power`, the same in every band) is taken out of
+    each band of the render, and only the bands where it was at most `MAX_NOISE_SHARE` of the render's power
+    count: there the noise-free power is at least a quarter of the band's, elsewhere the render says little
+    of its texture. NaN when no band is left (a render too noisy to say anything of its texture). Two other ways
+    were tried on a synthetic texture with noise 0.6 of its mean per pixel, where the noise-free render scores
+    0.001: every band, the difference floored at a tenth of the band's power, scored 0.63 (a small difference
+    of two noisy powers, whose log goes where the noise takes it); the photograph given the render's noise
+    power instead scored 0.06, but then a wrong texture's distance shrinks with the noise (0.72 noise-free, 0.38
+    at 0.6, 0.20 at 1.2), so the noisier model would score the better."""
     photo, render, usable = _checked(photo, render, usable)
     scale = checked_scale(scale_px)
     _photo_mean_luminance(photo, usable)
@@ -227,6 +271,10 @@ def spectrum_distance(photo: np.ndarray, render: np.ndarray, usable: np.ndarray,
     _, power_photo = radial_power_spectrum(photo, usable, edges=edges)
     _, power_render = radial_power_spectrum(render, usable, edges=edges)
     held = np.isfinite(power_photo) & np.isfinite(power_render)
+    if render_noise is not None:
+        level = noise_power(render, render_noise, usable)
+        held &= level <= MAX_NOISE_SHARE * np.where(np.isfinite(power_render), power_render, 0.0)
+        power_render = power_render - level
     if not held.any():
         return math.nan
     ratio = 0.5 * np.log((power_render[held] + SPECTRUM_FLOOR) / (power_photo[held] + SPECTRUM_FLOOR))

@@ -45,7 +45,7 @@ METRICS: dict[str, Metric] = {
         # At the scale a procedural fabric can match (`compare.texture`): where each fiber lies does not count.
         Metric("yarn_scale_error", "yarn err", True, "relative RMS difference of the images low-passed at one yarn period: the shading across the sample, fiber placement averaged away (0: the same, 1: a black render)"),
         Metric("histogram_distance", "lum. W1", True, "Wasserstein distance between the pixels' luminance distributions, in the photo's mean luminance: brightness and contrast wherever the pixels lie (0.1: 10% brighter)"),
-        Metric("spectrum_distance", "spectrum", True, "RMS log-ratio of the luminance contrast's amplitude spectra, half the yarn frequency to Nyquist: the weave's period and texture contrast, not their phase (ln 2 = 0.69: twice or half the contrast)"),
+        Metric("spectrum_distance", "spectrum", True, "RMS log-ratio of the luminance contrast's amplitude spectra, half the yarn frequency to Nyquist, the render's Monte Carlo noise taken out: the weave's period and texture contrast, not their phase (ln 2 = 0.69: twice or half the contrast; missing: the render's noise drowns every band, render more samples)"),
     )
 }  # fmt: skip
 METRIC_NAMES: tuple[str, ...] = tuple(METRICS)

@@ -46,6 +46,9 @@ class RenderResult:
     control_points: int  # the scene's size: total fiber length over the control-point spacing
     variant: str
     halves: tuple[np.ndarray, np.ndarray] | None = None  # the two independent half-sample renders
+    # Half the halves' difference (float32, H x W x 3): one draw of the image's Monte Carlo noise, with the
+    # image's noise variance per value and uncorrelated with it; what a texture statistic subtracts.
+    noise_image: np.ndarray | None = None
 
     def squared_error(self, reference: np.ndarray, usable: np.ndarray) -> float:
         """Mean over the usable pixels and channels of (h1 - T)(h2 - T): the squared error of the
@@ -120,6 +123,7 @@ def render(
         control_points=len(fibers.points) if fibers else 0,
         variant=mi.variant(),
         halves=(halves[0], halves[1]),
+        noise_image=np.ascontiguousarray(0.5 * (halves[0] - halves[1]), dtype=np.float32),
     )
 
 

@@ -106,9 +106,10 @@ def _fabric_identity(fabric) -> dict:
 
 
 def run_render_job(job: RenderJob, scenes: SceneCache | None = None):
-    """Render one job (a `RenderResult` without its halves, which only a fit needs); pure up to `scenes`,
-    the caller's scene cache, which changes no pixel. What `render` refuses in its input (ValueError: no
-    sample placement, a model that cannot render the fabric, an empty voxel grid) is a `JobInputError`."""
+    """Render one job (a `RenderResult` without its halves, which only a fit needs; its noise image stays);
+    pure up to `scenes`, the caller's scene cache, which changes no pixel. What `render` refuses in its input
+    (ValueError: no sample placement, a model that cannot render the fabric, an empty voxel grid) is a
+    `JobInputError`."""
     from render_backend.render import render
 
     try:
@@ -215,7 +216,9 @@ def run_compare_job(job: CompareJob) -> CompareJobResult:
     store = ObjectStore(job.objects, create=False)
     clipped = store.get(job.clipped)["Y"] > 0 if job.clipped else None
     photo, usable = calibrated_photograph(store.get(job.photo)["RGB"], clipped, job.matrix, job.configuration)
-    rendered = store.get(job.render)["RGB"].astype(np.float64)
+    channels = store.get(job.render)
+    rendered = channels["RGB"].astype(np.float64)
+    noise = channels["noise"].astype(np.float64) if "noise" in channels else None  # renders before 23 Dec: none
     if rendered.shape != photo.shape:
         raise JobInputError(f"shot {job.label}: render {rendered.shape[1]}x{rendered.shape[0]} and photograph "
                             f"{photo.shape[1]}x{photo.shape[0]} differ; render it again")  # fmt: skip
@@ -225,8 +228,10 @@ def run_compare_job(job: CompareJob) -> CompareJobResult:
     shift = phase_correlation_shift(photo, rendered) if job.align else (0.0, 0.0)
     if job.align:
         rendered = shifted(rendered, shift)
+        noise = None if noise is None else shifted(noise, shift)
     try:
-        metrics, flip_error = compare_images(photo, rendered, usable, yarn_scale_px=job.yarn_scale_px)
+        metrics, flip_error = compare_images(photo, rendered, usable, yarn_scale_px=job.yarn_scale_px,
+                                             render_noise=noise)  # fmt: skip
     except MetricInputError as error:
         raise JobInputError(f"shot {job.label}: {error}") from None
     maps = error_images(photo, rendered, usable, flip_error, epsilon=metrics.relative_epsilon)

@@ -5,6 +5,7 @@ import json
 import math
 import sqlite3
 
+import numpy as np
 import pytest
 from conftest import run_cli
 from rendered_session import add_known_calibration, write_rendered_session
@@ -77,6 +78,7 @@ def test_right_parameters_score_better_than_wrong_ones_on_every_metric(compared)
         assert a["yarn_scale_px"] == pytest.approx(0.3e-3 / footprint) and b["yarn_scale_px"] == a["yarn_scale_px"]
         assert a["yarn_scale_error"] < b["yarn_scale_error"] and a["histogram_distance"] < b["histogram_distance"]
         assert a["spectrum_distance"] is None and b["spectrum_distance"] is None
+        assert a["spectrum_noise_removed"] is True and b["spectrum_noise_removed"] is True  # renders keep noise
     groups = {(a["material"], a["split"]): a for a in report["aggregates"]}
     assert set(groups) == {("wool", "fit"), ("wool", "holdout"), ("felt", "fit"), ("felt", "holdout")}
     assert groups[("wool", "fit")]["shots"] == 2
@@ -92,6 +94,25 @@ def test_a_rerun_recomputes_nothing_and_the_store_stays_consistent(compared):
     db = sqlite3.connect(workspace / "catalog.sqlite")
     assert db.execute("SELECT COUNT(*) FROM comparisons").fetchone()[0] == len(SHOTS)
     assert cli(workspace, "check", "--rehash").returncode == 0  # photo and error images are referenced objects
+    assert all(c["spectrum_noise_removed"] is True for c in again["comparisons"])  # as stored
+
+
+def test_each_render_object_keeps_its_noise_image(compared):
+    """Beside the image ("RGB"), half the difference of the render's two independent halves ("noise"): its RMS
+    over the lit pixels, relative to their mean, is the noise the render recorded (`relative_noise`)."""
+    from catalog.object_store import ObjectStore
+
+    workspace = compared[0]
+    store = ObjectStore(workspace / "objects", create=False)
+    db = sqlite3.connect(workspace / "catalog.sqlite")
+    rows = db.execute("SELECT object_sha256, noise FROM renders").fetchall()
+    assert len(rows) == len(SHOTS)
+    for sha, recorded in rows:
+        channels = store.get(sha)
+        image, noise = channels["RGB"].astype(np.float64), channels["noise"].astype(np.float64)
+        assert set(channels) == {"RGB", "noise"} and noise.shape == image.shape
+        lit = image.mean(axis=2) > 0
+        assert math.sqrt(np.mean(noise[lit] ** 2)) / image[lit].mean() == pytest.approx(recorded, rel=1e-4)
 
 
 def test_alignment_finds_no_shift_where_there_is_none(compared):
@@ -116,12 +137,13 @@ def test_comparisons_made_before_the_yarn_scale_metrics_are_made_again_and_the_t
     db = sqlite3.connect(workspace / "catalog.sqlite")
     with db:
         db.execute("UPDATE comparisons SET yarn_scale_px = NULL, yarn_scale_error = NULL, histogram_distance = NULL,"
-                   " spectrum_distance = NULL WHERE aligned = 0")  # fmt: skip
+                   " spectrum_distance = NULL, spectrum_noise_removed = NULL WHERE aligned = 0")  # fmt: skip
     again = cli(workspace, "compare", "test-session", "--json")
     assert again.returncode == 0, again.stderr
     comparisons = json.loads(again.stdout)["comparisons"]
     assert {c["status"] for c in comparisons} == {"compared"}
     assert all(c["yarn_scale_px"] > 0 and c["histogram_distance"] is not None for c in comparisons)
+    assert all(c["spectrum_noise_removed"] is True for c in comparisons)
     tables = cli(workspace, "compare", "test-session")
     assert tables.returncode == 0, tables.stderr
     header = tables.stdout.splitlines()[0]

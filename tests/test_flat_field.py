@@ -5,6 +5,7 @@ import pytest
 from conftest import BLACK, WHITE, base_manifest, capture, sample_shot, to_toml
 
 from catalog import Workspace
+from catalog.schema import SCHEMA_VERSION
 from ingest import IngestSettings, ingest_session, load_session
 from ingest.dng_writer import DngExposure, write_dng
 from ingest.flat_field import (
@@ -285,7 +286,7 @@ def test_a_schema_7_catalogue_migrates_to_admit_flat_shots(tmp_path, monkeypatch
     bystander = sqlite3.connect(root / "catalog.sqlite", isolation_level=None)
     bystander.execute("SELECT COUNT(*) FROM shots").fetchone()  # its schema read before the migration
     with Workspace(root) as workspace:
-        assert workspace.schema_version == 8
+        assert workspace.schema_version == SCHEMA_VERSION  # through 8, and on to the newest
         assert workspace.images.add_shot(manifest_id, 1, file="f.dng", role="flat", material=None, split=None,
                                          configuration=None) > 0  # fmt: skip
         columns = {row["name"] for row in workspace.database.all("PRAGMA table_info(images)")}

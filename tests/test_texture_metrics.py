@@ -13,6 +13,7 @@ from compare.texture import (
     contrast_periodogram,
     histogram_distance,
     luminance,
+    noise_power,
     radial_power_spectrum,
     spectrum_bands,
     spectrum_distance,
@@ -196,6 +197,99 @@ def test_compare_images_computes_them_with_a_yarn_scale():
     # A black photograph has nothing to normalise by: the texture metrics are NaN (stored as missing).
     black, _ = compare_images(np.zeros_like(photo), render, usable, yarn_scale_px=8)
     assert all(math.isnan(v) for v in (black.yarn_scale_error, black.histogram_distance, black.spectrum_distance))
+
+
+def noisy_render(truth: np.ndarray, sigma: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(render, noise image) as `render` makes them: the mean of two independent halves of Monte Carlo noise
+    with relative standard deviation `sigma` per pixel (so it grows with the radiance, as a render's does), and
+    half their difference."""
+    rng = np.random.default_rng(seed)
+    first, second = (sigma * math.sqrt(2) * truth * rng.standard_normal(truth.shape[:2])[..., None] for _ in range(2))
+    return truth + 0.5 * (first + second), 0.5 * (first - second)
+
+
+def test_the_noise_power_is_flat_and_what_the_noise_adds_to_each_band():
+    """Averaged over noise draws, the periodogram of a flat render with pixel-independent noise (stronger on one
+    side of the image) is the same in every band, and `noise_power` of each draw's noise image says how much:
+    the Parseval sum, checked against the periodogram of the noise itself."""
+    flat = np.full((48, 64, 3), 0.1) * TINT
+    usable = holed(flat)
+    sigma = 0.4 * np.linspace(0.5, 1.5, 64)[None, :, None]  # heteroscedastic: the noise grows across the image
+    edges = spectrum_bands(4, 44)
+    bands, levels = [], []
+    for seed in range(24):
+        rng = np.random.default_rng(seed)
+        first, second = (math.sqrt(2) * sigma * flat * rng.standard_normal((48, 64, 1)) for _ in range(2))
+        render, noise = flat + 0.5 * (first + second), 0.5 * (first - second)
+        bands.append(radial_power_spectrum(render, usable, edges=edges)[1])
+        levels.append(noise_power(render, noise, usable))
+    mean_bands, level = np.mean(bands, axis=0), float(np.mean(levels))
+    print("bands over the noise power", np.round(mean_bands / level, 3), "its spread", np.std(levels) / level)
+    assert np.allclose(mean_bands, level, rtol=0.1)  # measured within 5 %
+    assert np.std(levels) / level < 0.1  # one number from every pixel: measured 0.06 draw to draw
+    assert noise_power(flat, np.zeros_like(flat), usable) == 0.0
+    assert noise_power(np.zeros_like(flat), flat, usable) == 0.0  # a black render: no contrast, no noise power
+
+
+@pytest.mark.parametrize("sigma", [0.3, 0.6])
+def test_a_noisy_render_of_the_right_texture_scores_as_it_once_its_noise_is_taken_out(sigma):
+    """The demo's renders carry 0.3-2 of their mean as noise per pixel. Without its noise image such a render
+    of the photograph's own texture scores as badly contrasted (measured 0.84 at 0.3, 1.20 at 0.6); with it,
+    0.07 and 0.13 (four draws; the noise-free render scores 0.001). A zero noise image changes nothing."""
+    photo = texture()
+    usable = everywhere(photo)
+    truth = np.roll(photo, (5, 7), axis=(0, 1))
+    assert spectrum_distance(photo, truth, usable, scale_px=8) < 0.01
+    for seed in range(4):
+        render, noise = noisy_render(truth, sigma, seed)
+        assert spectrum_distance(photo, render, usable, scale_px=8) > 0.7
+        assert spectrum_distance(photo, render, usable, scale_px=8, render_noise=noise) < 0.25
+        assert spectrum_distance(photo, render, usable, scale_px=8, render_noise=np.zeros_like(noise)) == \
+            spectrum_distance(photo, render, usable, scale_px=8)  # fmt: skip
+
+
+def test_taking_the_noise_out_keeps_the_ranking_that_the_noise_breaks():
+    """At 0.6 of the mean per pixel, a render with half the photograph's contrast scored better (1.15) than a
+    render of its own texture (1.20) before the noise was taken out. Taken out, the right texture scores 0.13
+    and one with twice the contrast 0.71 (noise-free: 0.72), and the one with half the contrast has no band
+    left: its texture is under the noise everywhere, so the distance is missing instead of wrong. At 0.3 all
+    three are scored: 0.07, 0.71 and 0.77 (noise-free 0.001, 0.72, 0.71)."""
+    photo = texture()
+    usable = everywhere(photo)
+    candidates = {"right": np.roll(photo, (5, 7), axis=(0, 1)), "twice the contrast": texture(contrast=0.6),
+                  "half the contrast": texture(contrast=0.15)}  # fmt: skip
+
+    def scores(sigma, **noise_out):
+        out = {}
+        for name, truth in candidates.items():
+            draws = [noisy_render(truth, sigma, seed) for seed in range(4)]
+            out[name] = np.mean([spectrum_distance(photo, r, usable, scale_px=8,
+                                                   **({"render_noise": n} if noise_out else {})) for r, n in draws])
+        return out  # fmt: skip
+
+    plain, taken_out, less_noise = scores(0.6), scores(0.6, noise_out=True), scores(0.3, noise_out=True)
+    print("plain", plain, "\nnoise taken out", taken_out, "\nat 0.3", less_noise)
+    assert plain["half the contrast"] < plain["right"]  # the noise's ranking: wrong
+    assert 3 * taken_out["right"] < taken_out["twice the contrast"]
+    assert math.isnan(taken_out["half the contrast"])
+    assert 0.6 < taken_out["twice the contrast"] < 0.85  # unbiased: the noise-free render's 0.72
+    assert 5 * less_noise["right"] < min(less_noise["twice the contrast"], less_noise["half the contrast"])
+    render, noise = noisy_render(candidates["right"], 3.0, seed=0)  # nothing but noise in every band
+    assert math.isnan(spectrum_distance(photo, render, usable, scale_px=8, render_noise=noise))
+
+
+def test_compare_images_takes_a_noise_image_out_of_the_spectrum_when_given_one():
+    photo = texture()
+    usable = holed(photo)
+    render, noise = noisy_render(np.roll(photo, 2, axis=0), 0.5, seed=3)
+    metrics, _ = compare_images(photo, render, usable, yarn_scale_px=8, render_noise=noise)
+    assert metrics.spectrum_noise_removed
+    assert metrics.spectrum_distance == spectrum_distance(photo, render, usable, scale_px=8, render_noise=noise)
+    assert metrics.yarn_scale_error == yarn_scale_error(photo, render, usable, scale_px=8)  # the others: as before
+    plain, _ = compare_images(photo, render, usable, yarn_scale_px=8)
+    assert not plain.spectrum_noise_removed and plain.spectrum_distance > 2 * metrics.spectrum_distance
+    with pytest.raises(MetricInputError, match="noise image"):
+        compare_images(photo, render, usable, yarn_scale_px=8, render_noise=noise[:10])
 
 
 def test_the_stage_derives_the_yarn_scale_from_the_weave_and_the_camera():

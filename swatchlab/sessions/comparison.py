@@ -106,7 +106,8 @@ def _compare_locked(workspace: Workspace, session_name: str, settings: CompareSe
                           "model": item.render.model, "status": status, "render": item.render.object_sha256,
                           "shift": [found.shift_y, found.shift_x] if found else None,
                           "pixels": found.pixels if found else None,
-                          "yarn_scale_px": found.yarn_scale_px if found else None, **metrics}  # fmt: skip
+                          "yarn_scale_px": found.yarn_scale_px if found else None, **metrics,
+                          "spectrum_noise_removed": found.spectrum_noise_removed if found else None}  # fmt: skip
         if error:
             results[index]["error"] = error
         if on_progress:
@@ -161,6 +162,7 @@ def comparison_record(item: ShotRender, result, *, calibration_id: int | None, a
         flip=metrics["flip"], delta_e=metrics["delta_e_mean_colour"], pixels=metrics["pixels"],
         seconds=result.seconds, yarn_scale_px=metrics["yarn_scale_px"], yarn_scale_error=metrics["yarn_scale_error"],
         histogram_distance=metrics["histogram_distance"], spectrum_distance=metrics["spectrum_distance"],
+        spectrum_noise_removed=metrics["spectrum_noise_removed"],
     )  # fmt: skip
 
 

@@ -29,7 +29,7 @@ from ingest import parse_session
 from swatchlab.jobs import RenderJob
 from swatchlab.sessions.comparison import yarn_spacing_m
 from swatchlab.sessions.photos import calibrated_photo, session_matrix
-from swatchlab.sessions.rendering import RenderJobError, fabric_of, material_parameters, render_record
+from swatchlab.sessions.rendering import RenderJobError, fabric_of, material_parameters, render_object, render_record
 
 
 class FitJobError(ValueError):
@@ -250,7 +250,7 @@ def _evaluate(workspace: Workspace, inputs: _FitInputs, photos: dict, model: str
         rendered = render(row.configuration, model, parameters, render_settings, resolution=(row.width, row.height),
                           fabric=inputs.fabric, scenes=scenes)  # fmt: skip
         loss, rmse, pixels = image_errors(rendered, image, usable, _shot_objective(row, photos, inputs, settings))
-        sha, size = workspace.objects.put({"RGB": rendered.image})
+        sha, size = workspace.objects.put(render_object(rendered))
         job = RenderJob(configuration=row.configuration, model=model, parameters=parameters, settings=render_settings,
                         resolution=(row.width, row.height), fabric=inputs.fabric, label=row.file)  # fmt: skip
         # fit_id: set when stored

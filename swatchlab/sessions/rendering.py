@@ -201,7 +201,7 @@ def _run_planned(workspace: Workspace, planned: list[tuple], to_run: dict[str, l
                 finish(RenderOutcome(file=row.file, material=row.material, model=model, status="failed",
                                      error=f"{result.error} (after {result.attempts} attempts)"))  # fmt: skip
                 continue
-            sha, size = workspace.objects.put({"RGB": result.image})
+            sha, size = workspace.objects.put(render_object(result))
             record = render_record(row, result, sha, size, seed=job.settings.seed, fit_id=fit_id, job_key=key,
                                    target_noise=job.settings.target_noise)  # fmt: skip
             render_id = workspace.renders.add(record)
@@ -215,6 +215,16 @@ def _outcome(workspace: Workspace, shot: ShotImage, render: StoredRender, status
                          fibers_kept=render.fibers_kept, control_points=render.control_points,
                          fit_id=render.fit_id, target_noise=render.target_noise, render_id=render.id,
                          width=render.width, height=render.height)  # fmt: skip
+
+
+def render_object(result) -> dict:
+    """The object store's channels of a render (a `RenderResult`): the image as "RGB" and, where the render
+    kept it, its noise image as "noise" (the comparison's spectrum distance takes the noise out with it).
+    Readers of the image take "RGB" alone."""
+    channels = {"RGB": result.image}
+    if result.noise_image is not None:
+        channels["noise"] = result.noise_image
+    return channels
 
 
 def render_record(row: ShotImage, result, sha: str, size: int, *, seed: int, fit_id: int | None = None,
