@@ -14,7 +14,7 @@ from configuration.vocabulary import METRIC_NAMES
 # A comparison with its shot and render (the columns `StoredComparison` adds to the table's).
 _SELECT = (
     "SELECT comparisons.*, shots.file, shots.material, shots.shot_index, renders.object_sha256 AS render_sha256,"
-    " renders.fit_id, renders.quality, renders.spp FROM comparisons"
+    " renders.fit_id, renders.quality, renders.spp, renders.noise AS render_noise FROM comparisons"
     " JOIN shots ON comparisons.shot_id = shots.id JOIN renders ON comparisons.render_id = renders.id"
 )
 # The newest comparison of each model of every shot of a session's newest manifest (one parameter: its name).

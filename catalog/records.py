@@ -358,6 +358,7 @@ class StoredComparison(ComparisonRecord):
     fit_id: int | None
     quality: str
     spp: int
+    render_noise: float  # the render's relative noise per value (`render_backend.noise.relative_noise`)
 
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> StoredComparison:

@@ -532,6 +532,28 @@ def test_the_viewer_page_says_the_shots_configuration_and_exposure(small):
         assert f"normalised ×{scale:.4g}" in facts["exposure"]
 
 
+def test_the_viewer_marks_renders_that_are_more_noise_than_texture(small, gallery_workspace, tmp_path):  # noqa: F811
+    """Each model's row carries its render's recorded noise; a render above `SPECKLE_NOISE` is marked, and a note
+    under the table names it and the command that renders it to a lower noise."""
+    import shutil
+    import sqlite3
+
+    item = small.get(f"/api/s/{SESSION}/m/cotton").json()["items"][0]
+    quiet = small.get(f"/s/{SESSION}/shot/{item['shot_id']}").text
+    assert "<th title=\"the render's Monte Carlo noise" in quiet and 'id="speckle-note"' not in quiet
+    copy = tmp_path / "workspace"
+    shutil.copytree(gallery_workspace, copy)
+    with sqlite3.connect(copy / "catalog.sqlite") as db:
+        db.execute("UPDATE renders SET noise = 0.83 WHERE model = 'fiber'")
+        db.execute("UPDATE renders SET noise = 0.31 WHERE model = 'volume-bcsdf'")
+    html = TestClient(create_app(copy)).get(f"/s/{SESSION}/shot/{item['shot_id']}").text
+    rows = dict(re.findall(r"<tr><td>([a-z-]+)</td>(.*?)</tr>", html, re.S))
+    assert '<td class="speckle">0.83</td>' in rows["fiber"] and "<td>0.31</td>" in rows["volume-bcsdf"]
+    (note,) = re.findall(r'<p class="warning" id="speckle-note">(.*?)</p>', html, re.S)
+    assert note.startswith(f"fiber: noise above {gallery_data.SPECKLE_NOISE} of the mean") and "volume" not in note
+    assert f"swatchlab render {SESSION} --model M --target-noise 0.2" in note
+
+
 def test_the_material_page_shows_each_models_newest_fit_with_its_bounds_and_errors(small, gallery_workspace, tmp_path):  # noqa: F811
     """Per model its newest fit: the parameters (a value at an end of its domain said so), and the mean of its
     per-shot errors on fit and held-out shots, recomputed here from the stored renders and photographs."""

@@ -166,6 +166,9 @@ def _newest_fits(workspace: Workspace, session: str, material: str) -> list[Stor
     return sorted(workspace.fits.newest_of_each_model(session, material), key=lambda fit: _model_order(fit.model))
 
 
+# A render whose relative noise per value is above this is more Monte Carlo noise than texture: the viewer says so
+# (the demo's 16 spp renders: fiber 0.6-2.2, microflake 0.3-2.2; its weave is visible at 1:1 below about 0.5).
+SPECKLE_NOISE = 0.5
 BOUND_TOLERANCE = 1e-3  # a fitted value within this share of its domain's width of an end "ended at the bound"
 
 
@@ -236,7 +239,8 @@ def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
             "key": model, "label": model, "object": c.render_sha256,
             "diffs": {"relative": c.relative_sha256, "false_colour": c.false_colour_sha256, "flip": c.flip_sha256},
             "metrics": c.metrics,
-            "render": {"quality": c.quality, "spp": c.spp, "fit_id": c.fit_id, "aligned": c.aligned,
+            "render": {"quality": c.quality, "spp": c.spp, "noise": c.render_noise, "fit_id": c.fit_id,
+                       "speckle": c.render_noise > SPECKLE_NOISE, "aligned": c.aligned,
                        "shift": [c.shift_y, c.shift_x], "pixels": c.pixels, "yarn_scale_px": c.yarn_scale_px},
         })  # fmt: skip
     image = workspace.images.get(row.image_id)
@@ -245,6 +249,7 @@ def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
         "split": row.split, "width": row.width, "height": row.height,
         "configuration": row.configuration.to_dict(), "panes": panes, "metrics": list(METRIC_NAMES),
         "metric_info": METRIC_INFO, "auto_ev": auto_exposure_ev(rgb_of(workspace.objects.get(photo))),
+        "speckle_noise": SPECKLE_NOISE,
         "exposure": {"iso": image.iso, "exposure_s": image.exposure_s, "f_number": image.f_number,
                      "scale": image.scale, "clipped_fraction": image.clipped_fraction},
         "processing": processing(image.recipe),
