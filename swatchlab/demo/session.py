@@ -126,7 +126,7 @@ SAMPLE_EXPOSURES = {
     "silk_03.dng": DngExposure(400, 1 / 400, 5.6),
     "silk_04.dng": DngExposure(100, 1 / 25, 11.0),
     "silk_05.dng": DngExposure(200, 1 / 100, 5.6),
-    "silk_06.dng": DngExposure(400, 1 / 400, 8.0),
+    "silk_06.dng": DngExposure(400, 1 / 20, 8.0),
     "silk_07.dng": DngExposure(100, 1 / 400, 5.6),
     "silk_08.dng": DngExposure(200, 1 / 100, 8.0),
     "silk_09.dng": DngExposure(400, 1 / 100, 11.0),
