@@ -56,11 +56,17 @@ def region_means(configuration, model: str, material: str, quality, scenes: Scen
     return means
 
 
+# Every fiber case; for the volume models, whose presets share every dial but spp, one material and lighting: a
+# preset that moved their grid again would fail any case (the old presets' preview: x1.307 in the first).
+CASES = [(model, material, lighting, parameters)
+         for model in ("fiber", "volume-bcsdf", "microflake")
+         for material in (("cotton", "silk") if model == "fiber" else ("cotton",))
+         for lighting in (CONFIGURATIONS if model == "fiber" else ("front-lit",))
+         for parameters in PARAMETERS]  # fmt: skip
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("parameters", PARAMETERS)
-@pytest.mark.parametrize("lighting", CONFIGURATIONS)
-@pytest.mark.parametrize("material", ["cotton", "silk"])
-@pytest.mark.parametrize("model", ["fiber", "volume-bcsdf", "microflake"])
+@pytest.mark.parametrize(("model", "material", "lighting", "parameters"), CASES)
 def test_every_preset_keeps_each_models_mean_radiance_within_3_percent_of_final(model, material, lighting, parameters):
     configuration = apparatus_configuration(*CONFIGURATIONS[lighting])
     scenes = SceneCache()
