@@ -148,7 +148,7 @@ def contrast_periodogram(image: np.ndarray, usable: np.ndarray) -> tuple[np.ndar
     the mask has holes (clipped pixels), a raised-cosine taper to 0 over `HOLE_TAPER_PX` towards each hole.
     The power |FFT|^2 is divided by the sum of the squared window, so that it sums to the windowed contrast's
     variance (Parseval). An image with no positive mean (a black render) has no contrast: zero power."""
-    lum, mask, mean, window = _windowed_luminance(image, usable)
+    lum, mask, mean, window, _ = _windowed_luminance(image, usable)
     contrast = np.where(mask, lum / mean - 1.0, 0.0) if mean > 0 else np.zeros_like(lum)
     power = np.abs(np.fft.fft2(contrast * window)) ** 2 / max(float(np.sum(window**2)), 1e-300)
     height, width = lum.shape
@@ -156,9 +156,10 @@ def contrast_periodogram(image: np.ndarray, usable: np.ndarray) -> tuple[np.ndar
     return radius, power
 
 
-def _windowed_luminance(image: np.ndarray, usable: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
-    """(luminance, mask, mean luminance over the mask, window) over the usable pixels' bounding box: the
-    periodogram's inputs (`contrast_periodogram`)."""
+def _windowed_luminance(image: np.ndarray, usable: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray,
+                                                                         tuple[slice, slice]]:  # fmt: skip
+    """(luminance, mask, mean luminance over the mask, window, the bounding box's (rows, cols)) over the usable
+    pixels' bounding box: the periodogram's inputs (`contrast_periodogram`)."""
     image = np.asarray(image, dtype=np.float64)
     usable = np.asarray(usable, dtype=bool)
     if image.ndim != 3 or image.shape[2] != 3 or usable.shape != image.shape[:2]:
@@ -174,7 +175,7 @@ def _windowed_luminance(image: np.ndarray, usable: np.ndarray) -> tuple[np.ndarr
 
         distance = distance_transform_edt(mask)  # to the nearest hole; the Hann window sees to the border
         window = window * (0.5 - 0.5 * np.cos(np.pi * np.clip((distance - 0.5) / HOLE_TAPER_PX, 0.0, 1.0)))
-    return lum, mask, float(lum[mask].mean()), window
+    return lum, mask, float(lum[mask].mean()), window, (rows, cols)
 
 
 def noise_power(render: np.ndarray, noise: np.ndarray, usable: np.ndarray) -> float:
@@ -185,12 +186,11 @@ def noise_power(render: np.ndarray, noise: np.ndarray, usable: np.ndarray) -> fl
     is the same at every frequency, however it varies from pixel to pixel: the window-weighted mean of the
     noise's squared contrast (its luminance over the render's mean; Parseval). One number, estimated from
     every pixel of the noise image; its own periodogram would be as noisy, band by band, as the noise."""
-    _, mask, mean, window = _windowed_luminance(render, usable)
+    _, mask, mean, window, (rows, cols) = _windowed_luminance(render, usable)
     if np.shape(noise) != np.shape(render):
         raise MetricInputError(f"noise image {np.shape(noise)}: expected the render's shape {np.shape(render)}")
     if not mean > 0:
         return 0.0
-    rows, cols = _window(np.asarray(usable, dtype=bool))
     contrast = np.where(mask, luminance(np.asarray(noise, dtype=np.float64))[rows, cols] / mean, 0.0)
     return float(np.sum((contrast * window) ** 2)) / max(float(np.sum(window**2)), 1e-300)
 
