@@ -87,8 +87,9 @@ def render(
 
     With `settings.target_noise` (relative RMS noise of the sample region, e.g. 0.02) it renders in rounds
     until the estimate from the two independent halves is at or below it, or `settings.max_spp` (default
-    `render_backend.settings.TARGET_NOISE_MAX_SPP`) or `settings.max_seconds` is reached; `settings.spp` is
-    then the first round's. The result records the noise and spp it reached."""
+    `render_backend.settings.TARGET_NOISE_MAX_SPP`) or `settings.max_seconds` is reached (the clock
+    from the start, scene building included; each round is cut to what the last round's pace says fits in the
+    time left); `settings.spp` is then the first round's. The result records the noise and spp it reached."""
     from render_backend.mitsuba_setup import load_mitsuba
     from render_backend.models.registry import MODELS, appearance_model
 
@@ -160,19 +161,28 @@ def _rounds(mi, scene, settings: RenderSettings, region: np.ndarray, resolution:
     sums = [np.zeros((resolution[1], resolution[0], 3)), np.zeros((resolution[1], resolution[0], 3))]
     per_half, done, round_index = settings.first_spp // 2, 0, 0
     while True:
+        round_started = time.perf_counter()
         for half in range(2):
             image = mi.render(scene, seed=_round_seed(settings.seed, round_index, half), spp=per_half)
             dr.sync_thread()
             sums[half] += per_half * np.array(image, dtype=np.float64)
+        seconds_per_spp = (time.perf_counter() - round_started) / per_half  # of one spp in each half
         done += per_half
         halves = [(total / done).astype(np.float32) for total in sums]
         noise = relative_noise(halves[0], halves[1], region)
         if target is None or noise <= target or 2 * done >= cap:
             break
-        if settings.max_seconds is not None and time.perf_counter() - started >= settings.max_seconds:
-            break
         # Noise falls as 1/sqrt(spp): aim 5% past the target's spp, at most 16 times this round's total.
         wanted = math.ceil(done * min((noise / target) ** 2 * 1.05, 16.0))
         per_half = max(1, min(wanted, cap // 2) - done)
+        if settings.max_seconds is not None:
+            # The time cap sizes the round too, at the last round's pace (the first's includes compiling its
+            # kernels, so it errs short): a round that would end past the cap is cut to what fits, and none
+            # is started when not one more sample per pixel fits.
+            left = settings.max_seconds - (time.perf_counter() - started)
+            fits = math.floor(left / seconds_per_spp) if seconds_per_spp > 0 else per_half
+            if fits < 1:
+                break
+            per_half = min(per_half, fits)
         round_index += 1
     return halves, noise, 2 * done

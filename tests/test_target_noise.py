@@ -7,6 +7,7 @@ import pytest
 from configuration.sample_region import sample_region_mask
 from fit.synthetic_targets import KNOWN_PARAMETERS, apparatus_configuration
 from render_backend.render import render
+from render_backend.scene_cache import SceneCache
 from render_backend.settings import RenderSettings
 
 RESOLUTION = (16, 12)
@@ -49,3 +50,21 @@ def test_a_time_cap_stops_the_rounds():
     settings = RenderSettings("preview", spp=8, target_noise=1e-4, max_seconds=1e-6)
     result = render(configuration, "fiber", dict(KNOWN_PARAMETERS), settings, resolution=RESOLUTION, fabric="cotton")
     assert result.spp == 8  # one round, then the clock said stop
+
+
+@pytest.mark.slow
+def test_a_time_cap_sizes_the_last_round_to_fit():
+    """A target it cannot reach and an spp cap far away: the rounds use the time and end near the cap. Rounds of
+    16 times the total so far (the noise's prediction, unchecked) ended at 2048 spp here, one round of seconds
+    past it (measured 23 Dec, 2 s asked: 2.6 s and 32 s taken, where sized rounds took 2.01 and 2.04 s). A render before it builds the scene (kept
+in a scene cache) and compiles the kernels, so the capped render's time is its samples'."""
+    configuration = apparatus_configuration(60.0, 0.0, 30.0)
+    scenes = SceneCache()
+
+    def run(**kwargs):
+        return render(configuration, "fiber", dict(KNOWN_PARAMETERS), RenderSettings("preview", spp=8, **kwargs),
+                      resolution=RESOLUTION, fabric="cotton", scenes=scenes)  # fmt: skip
+
+    run()
+    result = run(target_noise=1e-4, max_spp=2**22, max_seconds=4.0)
+    assert result.spp > 8 and result.seconds < 4.0 * 1.25, (result.spp, result.seconds)
