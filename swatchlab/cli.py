@@ -472,6 +472,12 @@ def _render_settings(args) -> RenderSettings:
                           max_spp=args.max_spp, max_seconds=args.max_seconds)  # fmt: skip
 
 
+def _refinement_settings(args):
+    from swatchlab.refinement import RefinementSettings
+
+    return RefinementSettings(target_noise=args.refine_noise, max_seconds=args.refine_seconds)
+
+
 def _fit_settings(args) -> FitSettings:
     return FitSettings(iterations=args.iterations, learning_rate=args.learning_rate,
                        parameterisation=args.parameterisation, quality=args.quality, spp=args.spp,
@@ -561,9 +567,10 @@ def cmd_compare(args) -> int:
         workspace, args.session, settings, _run_on(args), args.json))  # fmt: skip
 
 
-def serve(workspace_root: Path, host: str, port: int) -> int:
+def serve(workspace_root: Path, host: str, port: int, *, on_listening: Callable[[], None] | None = None) -> int:
     """Serve the gallery of `workspace_root` until interrupted. The address is bound before the server starts
-    (and the socket handed to it), so an address in use is one line and `EXIT_ADDRESS_IN_USE`."""
+    (and the socket handed to it), so an address in use is one line and `EXIT_ADDRESS_IN_USE`. `on_listening`
+    is called once the address is bound and the gallery's address printed."""
     import uvicorn
 
     from web import create_app
@@ -583,6 +590,8 @@ def serve(workspace_root: Path, host: str, port: int) -> int:
     port = listening.getsockname()[1]
     shown = f"[{host}]" if ":" in host else host
     print(f"gallery: http://{shown}:{port}/  (Ctrl+C stops it)", flush=True)
+    if on_listening is not None:
+        on_listening()
     server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning"))
     with listening:
         server.run(sockets=[listening])
@@ -695,8 +704,34 @@ def cmd_demo(args) -> int:
     if args.json:
         print(json.dumps(stages, indent=2))
     if status == EXIT_OK and not args.no_serve:
-        return serve(workspace.root, args.host, args.port)
+        return _serve_and_refine(workspace.root, session, args)
     return status
+
+
+def _serve_and_refine(root: Path, session: str, args) -> int:
+    """The demo's gallery, served; once it listens, unless `--no-refine`, its renders rendered again to the
+    refinement's target noise in the background (`swatchlab.refinement`), stopped with the server."""
+    from swatchlab.refinement import BackgroundRefinement, refinement_steps
+
+    settings = _refinement_settings(args)
+    if args.no_refine or (args.target_noise is not None and args.target_noise <= settings.target_noise):
+        return serve(root, args.host, args.port)  # asked not to, or the renders already aim as low
+    models = MODEL_NAMES if args.model == "all" else (args.model,)
+    steps = refinement_steps(root, session, models, settings, quality=args.quality, spp=args.spp, seed=args.seed,
+                             jobs=args.jobs, scheduler=args.scheduler)  # fmt: skip
+    refinement = BackgroundRefinement(root, session, steps, settings)
+
+    def begin() -> None:
+        print(f"[refine] the renders above are speckle at 1:1; rendering every model's again until its noise is"
+              f" at most {settings.target_noise:g} of the mean per value (at most {settings.max_seconds:g} s a"
+              f" render), model by model: reload the gallery as each finishes (--no-refine: not at all;"
+              f" log: {refinement.log_folder / 'refinement.log'})", flush=True)  # fmt: skip
+        refinement.start()
+
+    try:
+        return serve(root, args.host, args.port, on_listening=begin)
+    finally:
+        refinement.stop()
 
 
 # What `check` prints for each list of its report, in this order.
@@ -874,7 +909,8 @@ def _render_options(model: str, quality: str) -> argparse.ArgumentParser:
                          help=f"the appearance model (default {model}): "
                          + "; ".join(m.description for m in MODELS.values()) + "; all: every one")  # fmt: skip
     options.add_argument("--quality", choices=tuple(QUALITIES), default=quality,
-                         help=f"spp and the volume models' voxel size and optical-depth cap (default {quality})")  # fmt: skip
+                         help="the samples per pixel by name: " + ", ".join(f"{q.name} {q.spp}" for q in QUALITIES.values())
+                         + f" (the presets differ in nothing else; default {quality})")  # fmt: skip
     options.add_argument("--spp", type=_render_spp, default=default.spp,
                          help="samples per pixel, at least 2 (overrides --quality)")  # fmt: skip
     options.add_argument("--seed", type=int, default=default.seed,
@@ -899,6 +935,7 @@ def _add_ingest(commands, common: list) -> None:
 
 def _add_demo(commands, common: list) -> None:
     from swatchlab.demo.session import TRUTH_SPP
+    from swatchlab.refinement import RefinementSettings
 
     demo = commands.add_parser("demo", parents=[*common, _parallel_options(), _cluster_options(), _ingest_options(),
                                                 _render_options("all", "preview")],
@@ -916,6 +953,14 @@ def _add_demo(commands, common: list) -> None:
     demo.add_argument("--fit-learning-rate", type=_positive_float, default=FitSettings().learning_rate,
                       help="Adam's step of the demo fit, in rescaled units (default "
                            f"{FitSettings().learning_rate}, the fit command's)")  # fmt: skip
+    refine = RefinementSettings()
+    demo.add_argument("--no-refine", action="store_true",
+                      help="serve the gallery without rendering the demo's renders again, quieter, in the background")
+    demo.add_argument("--refine-noise", type=_positive_float, default=refine.target_noise, metavar="NOISE",
+                      help="while the gallery is served, render every model's shots again until their noise per"
+                           f" value is at most NOISE (default {refine.target_noise:g}), then compare them")  # fmt: skip
+    demo.add_argument("--refine-seconds", type=_positive_float, default=refine.max_seconds, metavar="S",
+                      help=f"the refinement's cap on one render's time (default {refine.max_seconds:g} s)")
     demo.add_argument("--host", default="127.0.0.1",
                       help="the gallery's address (default 127.0.0.1: this machine only)")  # fmt: skip
     demo.add_argument("--port", type=_port, default=8000, help="the gallery's port (default 8000)")
@@ -986,8 +1031,8 @@ def _add_fit(commands, common: list) -> None:
                      help="optimise r_p(value) (the rescaling of Khungurn et al. 2015, supplementary Section 3) or the raw values "
                      f"(default {default.parameterisation})")  # fmt: skip
     fit.add_argument("--quality", choices=tuple(QUALITIES), default=default.preset.name,
-                     help="the volume models' voxel size and optical-depth cap in the fit's and the evaluation's renders "
-                     f"(default {default.preset.name})")  # fmt: skip
+                     help="the preset of the evaluation renders (the fit's result at every shot): their spp (the presets"
+                     f" differ in nothing else; default {default.preset.name})")  # fmt: skip
     fit.add_argument("--spp", type=_positive_int, default=default.spp,
                      help=f"samples per pixel of each fit step (default {default.spp})")  # fmt: skip
     fit.add_argument("--max-width", type=_positive_int, default=default.max_width,

@@ -15,6 +15,7 @@ from gallery_workspace import MATRIX, SESSION, SHOTS, gallery_workspace  # noqa:
 from starlette.testclient import TestClient
 
 from catalog import Workspace
+from configuration.vocabulary import MODEL_NAMES
 from ingest.dng_writer import write_dng
 from render_backend.models.registry import MODELS
 from web import create_app, gallery_data
@@ -552,6 +553,37 @@ def test_the_viewer_marks_renders_that_are_more_noise_than_texture(small, galler
     (note,) = re.findall(r'<p class="warning" id="speckle-note">(.*?)</p>', html, re.S)
     assert note.startswith(f"fiber: noise above {gallery_data.SPECKLE_NOISE} of the mean") and "volume" not in note
     assert f"swatchlab render {SESSION} --model M --target-noise 0.2" in note
+
+
+def test_every_page_of_the_session_says_what_the_background_refinement_has_done(small, gallery_workspace, tmp_path):  # noqa: F811
+    """No refinement, no line. While one runs (`catalog.refinement_status`, as `swatchlab demo` writes it) the
+    session, material and shot pages say which models are quieter already, which one is at work and which
+    come next; finished and stopped say so, a stopped one with the commands that go on with it."""
+    import shutil
+
+    from catalog.refinement_status import write_status
+
+    item = small.get(f"/api/s/{SESSION}/m/cotton").json()["items"][0]
+    pages = (f"/s/{SESSION}", f"/s/{SESSION}/m/cotton", f"/s/{SESSION}/shot/{item['shot_id']}")
+    assert all('id="refinement"' not in small.get(page).text for page in pages)
+    copy = tmp_path / "workspace"
+    shutil.copytree(gallery_workspace, copy)
+    client = TestClient(create_app(copy))
+    status = {"state": "running", "target_noise": 0.2, "max_seconds": 30, "models": list(MODEL_NAMES),
+              "done": ["fiber"], "current": "volume-bcsdf", "step": "render"}  # fmt: skip
+    write_status(copy, SESSION, status)
+    for page in pages:
+        (line,) = re.findall(r'<p class="note refinement running" id="refinement">(.*?)</p>', client.get(page).text, re.S)
+        assert "noise is at most 0.2 of the mean per value (at most 30 s a render)" in line
+        assert "Done: fiber." in line and "At work: volume-bcsdf (rendering)." in line and "Then: microflake." in line
+    write_status(copy, SESSION, {**status, "state": "finished", "done": list(MODEL_NAMES), "current": None})
+    (line,) = re.findall(r'<p class="note refinement finished" id="refinement">(.*?)</p>', client.get(pages[2]).text, re.S)
+    assert line.strip().startswith("Refined: fiber, volume-bcsdf, microflake rendered again")
+    write_status(copy, SESSION, {**status, "state": "stopped", "current": None})
+    (line,) = re.findall(r'<p class="note refinement stopped" id="refinement">(.*?)</p>', client.get(pages[0]).text, re.S)
+    assert "stopped after fiber" in line and f"swatchlab render {SESSION} --model M --target-noise 0.2" in line
+    (copy / "refinement" / f"{SESSION}.json").write_text("{half a file")  # unreadable: no line, no error
+    assert 'id="refinement"' not in client.get(pages[0]).text
 
 
 def test_the_material_page_shows_each_models_newest_fit_with_its_bounds_and_errors(small, gallery_workspace, tmp_path):  # noqa: F811

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from catalog import ShotImage, StoredCalibration, StoredComparison, StoredFit, Workspace
+from catalog.refinement_status import read_status
 from configuration import FIBER_PARAMETER_DOMAIN
 from configuration.vocabulary import METRIC_NAMES, METRICS, MODEL_NAMES, SPLITS
 from web.images import auto_exposure_ev, rgb_of
@@ -92,7 +93,21 @@ def materials(workspace: Workspace, session: str) -> dict:
             },
         })  # fmt: skip
     return {"session": session, "models": models, "metrics": list(METRIC_NAMES), "metric_info": METRIC_INFO,
-            "materials": result}  # fmt: skip
+            "materials": result, "refinement": refinement(workspace, session)}  # fmt: skip
+
+
+def refinement(workspace: Workspace, session: str) -> dict | None:
+    """The session's background refinement (`catalog.refinement_status`, written by `swatchlab demo` while it
+    serves), as the pages say it: its state, target noise, the models done and the one at work; None when no
+    refinement was started."""
+    status = read_status(workspace.root, session)
+    if status is None or status.get("state") not in ("waiting", "running", "finished", "stopped", "failed"):
+        return None
+    done = [m for m in status.get("done", []) if isinstance(m, str)]
+    pending = [m for m in status.get("models", []) if isinstance(m, str) and m not in done]
+    return {"state": status["state"], "target_noise": status.get("target_noise"),
+            "max_seconds": status.get("max_seconds"), "done": done, "pending": pending,
+            "current": status.get("current"), "step": status.get("step"), "failed": status.get("failed")}  # fmt: skip
 
 
 def lighting(configuration) -> dict | None:
@@ -158,6 +173,7 @@ def configurations(workspace: Workspace, session: str, material: str, *, sort: s
         "items": items[(page - 1) * PAGE_SIZE : page * PAGE_SIZE], "metrics": list(METRIC_NAMES),
         "metric_info": METRIC_INFO, "fits": [_fit_summary(workspace, fit) for fit in _newest_fits(workspace, session,
                                                                                                  material)],
+        "refinement": refinement(workspace, session),
     }  # fmt: skip
 
 
@@ -249,7 +265,7 @@ def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
         "split": row.split, "width": row.width, "height": row.height,
         "configuration": row.configuration.to_dict(), "panes": panes, "metrics": list(METRIC_NAMES),
         "metric_info": METRIC_INFO, "auto_ev": auto_exposure_ev(rgb_of(workspace.objects.get(photo))),
-        "speckle_noise": SPECKLE_NOISE,
+        "speckle_noise": SPECKLE_NOISE, "refinement": refinement(workspace, session),
         "exposure": {"iso": image.iso, "exposure_s": image.exposure_s, "f_number": image.f_number,
                      "scale": image.scale, "clipped_fraction": image.clipped_fraction},
         "processing": processing(image.recipe),
