@@ -155,6 +155,10 @@ class ComparisonRecord:
     # Whether the spectrum distance took the render's noise out (`compare.texture`); None in a
     # comparison made before (catalogue schema 8).
     spectrum_noise_removed: bool | None = field(default=None, kw_only=True)
+    # The weave's period in pixels in the photograph and in the render (`compare.texture.weave_period`): does
+    # the render show the weave at its period? None before (catalogue schema 9), or where neither shows one.
+    photo_period_px: float | None = field(default=None, kw_only=True)
+    render_period_px: float | None = field(default=None, kw_only=True)
 
     @property
     def metrics(self) -> dict[str, float]:

@@ -194,6 +194,12 @@ MIGRATIONS: tuple[str, ...] = (
     """
     ALTER TABLE comparisons ADD COLUMN spectrum_noise_removed INTEGER;
     """,
+    # 9 -> 10: the weave's period in pixels in the photograph and in the render (NULL before, or where an image
+    # shows none).
+    """
+    ALTER TABLE comparisons ADD COLUMN photo_period_px REAL;
+    ALTER TABLE comparisons ADD COLUMN render_period_px REAL;
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)

@@ -58,6 +58,9 @@ class Metrics:
     yarn_scale_error: float | None = None
     spectrum_distance: float | None = None
     spectrum_noise_removed: bool = False  # the render's noise image was taken out of its spectrum (`spectrum_distance`)
+    # The weave's period in pixels in each image (`compare.texture.weave_period`); None without a yarn period.
+    photo_period_px: float | None = None
+    render_period_px: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -183,6 +186,9 @@ def _texture_metrics(photo: np.ndarray, render: np.ndarray, usable: np.ndarray, 
         values["spectrum_distance"] = texture.spectrum_distance(photo, render, usable, scale_px=scale,
                                                                 render_noise=render_noise)  # fmt: skip
         values["spectrum_noise_removed"] = render_noise is not None
+        values["photo_period_px"] = texture.weave_period(photo, usable, scale_px=scale)
+        values["render_period_px"] = texture.weave_period(render, usable, scale_px=scale)
     elif scale is not None:
         values["yarn_scale_error"] = values["spectrum_distance"] = math.nan
+        values["photo_period_px"] = values["render_period_px"] = math.nan
     return values

@@ -220,6 +220,49 @@ def radial_power_spectrum(image: np.ndarray, usable: np.ndarray, *,
         return centres, np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
 
 
+def spectrum_peak(image: np.ndarray, usable: np.ndarray, *, low_frequency: float,
+                  local_maximum: bool = False) -> tuple[float, float]:  # fmt: skip
+    """(period in pixels, prominence) of the strongest ring of the radially averaged power spectrum
+    (`radial_power_spectrum`, rings of width 1 / N, N the usable window's shorter side) at or above
+    `low_frequency` cycles per pixel, and how far it stands out: its power over the median ring's (0 for an image
+    with no texture; white noise alone gives about 1.3). With `local_maximum`, only a ring above both its
+    neighbours (the one below the band's first ring included) counts: a spectrum that falls through the whole
+    band has its largest ring at the band's edge, which is no period of the image. (NaN, 0) when no ring
+    qualifies.
+
+    A render's Monte Carlo noise adds the same power to every ring (`noise_power`), so it does not move the
+    peak; only the rings' own scatter can, where the noise's power is many times the weave's."""
+    frequencies, power = radial_power_spectrum(image, usable)
+    above = (frequencies >= low_frequency) & (frequencies > 0) & np.isfinite(power)
+    if local_maximum:
+        padded = np.concatenate(([np.inf], np.where(np.isfinite(power), power, np.inf), [-np.inf]))
+        above &= (power > padded[:-2]) & (power > padded[2:])
+    if not above.any():
+        return math.nan, 0.0
+    peak = int(np.flatnonzero(above)[np.argmax(power[above])])
+    if power[peak] <= SPECTRUM_FLOOR:  # no texture (a flat image's power is rounding error)
+        return 1.0 / float(frequencies[peak]), 0.0
+    return 1.0 / float(frequencies[peak]), float(power[peak]) / max(float(np.median(power[above])), SPECTRUM_FLOOR)
+
+
+def weave_period(image: np.ndarray, usable: np.ndarray, *, scale_px: float) -> float:
+    """The weave's period in pixels as the image shows it: the strongest ring of its power spectrum from the
+    repeat of two yarns (half the yarn frequency, 1 / (2 `scale_px`), as `spectrum_bands`; never below 2 / N,
+    where the window leaks the mean) to the Nyquist (`spectrum_peak`), a local maximum of the spectrum. A
+    photograph and a render of the same weave peak at about the same period wherever their yarns lie; a render
+    that does not resolve the weave (a coarse voxel grid, say) peaks elsewhere, or nowhere in the band. NaN for a textureless image, and where `spectrum_bands` has no
+    band (a yarn of about a pixel, or a window of a few pixels)."""
+    image, usable = np.asarray(image, dtype=np.float64), np.asarray(usable, dtype=bool)
+    if not usable.any():
+        return math.nan
+    rows, cols = _window(usable)
+    edges = spectrum_bands(scale_px, min(rows.stop - rows.start, cols.stop - cols.start))
+    if edges is None:
+        return math.nan
+    period, prominence = spectrum_peak(image, usable, low_frequency=float(edges[0]), local_maximum=True)
+    return period if prominence > 0 else math.nan
+
+
 def spectrum_bands(scale_px: float, shorter_side: int) -> np.ndarray | None:
     """The edges of the half-octave bands `spectrum_distance` compares, in cycles per pixel: from half the
     yarn frequency, 1 / (2 `scale_px`) (a plain weave's repeat of two yarns; the yarn frequency itself is then

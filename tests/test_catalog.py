@@ -382,6 +382,6 @@ def test_a_schema_6_catalogue_migrates_and_its_old_comparisons_lack_the_new_metr
     for name in new:
         assert f'data-metric="{name}"' in page.text and f">{gallery_data.METRIC_INFO[name]['label']}<" in page.text
     row = page.text.split('id="shot-metrics"')[1].split("<tbody>")[1].split("</tr>")[0]
-    assert row.count("<td>–</td>") == len(new) + 2  # the new metrics, the fit, the yarn scale: missing
+    assert row.count("<td>–</td>") == len(new) + 3  # the new metrics, the fit, the yarn scale, the weave period: missing
     assert client.get("/s/s/m/wool?sort=spectrum_distance").status_code == 200
     assert client.get("/s/s").status_code == 200

@@ -78,6 +78,7 @@ def test_right_parameters_score_better_than_wrong_ones_on_every_metric(compared)
         assert a["yarn_scale_px"] == pytest.approx(0.3e-3 / footprint) and b["yarn_scale_px"] == a["yarn_scale_px"]
         assert a["yarn_scale_error"] < b["yarn_scale_error"] and a["histogram_distance"] < b["histogram_distance"]
         assert a["spectrum_distance"] is None and b["spectrum_distance"] is None
+        assert a["photo_period_px"] is None and a["render_period_px"] is None  # no band: no period either
         assert a["spectrum_noise_removed"] is True and b["spectrum_noise_removed"] is True  # renders keep noise
     groups = {(a["material"], a["split"]): a for a in report["aggregates"]}
     assert set(groups) == {("wool", "fit"), ("wool", "holdout"), ("felt", "fit"), ("felt", "holdout")}

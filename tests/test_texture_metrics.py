@@ -17,6 +17,7 @@ from compare.texture import (
     radial_power_spectrum,
     spectrum_bands,
     spectrum_distance,
+    weave_period,
     yarn_scale_error,
     yarn_scale_lowpass,
 )
@@ -191,12 +192,15 @@ def test_compare_images_computes_them_with_a_yarn_scale():
     assert metrics.yarn_scale_error == yarn_scale_error(photo, render, usable, scale_px=8)
     assert metrics.histogram_distance == histogram_distance(photo, render, usable)
     assert metrics.spectrum_distance == spectrum_distance(photo, render, usable, scale_px=8)
+    assert metrics.photo_period_px == weave_period(photo, usable, scale_px=8)
+    assert metrics.render_period_px == weave_period(render, usable, scale_px=8) == metrics.photo_period_px
     plain, _ = compare_images(photo, render, usable)
     assert plain.yarn_scale_px is None and plain.yarn_scale_error is None and plain.spectrum_distance is None
     assert plain.histogram_distance == metrics.histogram_distance
     # A black photograph has nothing to normalise by: the texture metrics are NaN (stored as missing).
     black, _ = compare_images(np.zeros_like(photo), render, usable, yarn_scale_px=8)
-    assert all(math.isnan(v) for v in (black.yarn_scale_error, black.histogram_distance, black.spectrum_distance))
+    assert all(math.isnan(v) for v in (black.yarn_scale_error, black.histogram_distance, black.spectrum_distance,
+                                       black.photo_period_px))  # fmt: skip
 
 
 def noisy_render(truth: np.ndarray, sigma: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -372,3 +376,31 @@ def test_the_truth_on_another_placement_of_its_fibers_beats_a_wrong_model():
     for name in TEXTURE_METRICS:
         assert ratios[name] > 2.0, (name, ratios[name])
     assert max(ratios[name] for name in PIXEL_METRICS) < min(ratios[name] for name in TEXTURE_METRICS)
+
+
+@pytest.mark.parametrize("period", [5, 8, 12])
+def test_the_weave_period_is_the_spectrum_peak_wherever_the_yarns_lie(period):
+    photo = weave(period, seed=1)
+    usable = everywhere(photo)
+    # the rings are 1 / 72 cycles per pixel wide: the period to within its ring
+    ring = 1.0 / 72
+    for image in (photo, np.roll(weave(period, seed=2), 3, axis=1)):
+        found = weave_period(image, usable, scale_px=period)
+        assert abs(1 / found - 1 / period) <= ring / 2 + 1e-12, found
+    assert weave_period(photo, holed(photo), scale_px=period) == pytest.approx(period, rel=0.25)
+
+
+def test_the_weave_period_keeps_through_a_renders_noise_and_is_missing_without_texture():
+    """White noise adds the same power to every ring: a render of the weave with noise 1.0 of its mean per pixel
+    (more than the demo's refined renders) peaks where the weave does; a flat image has no period, nor a
+    window too small to hold the band from two yarns to the Nyquist."""
+    photo = weave(8, seed=1)
+    usable = everywhere(photo)
+    render, _ = noisy_render(np.roll(photo, 5, axis=0), 1.0, seed=4)
+    assert weave_period(render, usable, scale_px=8) == weave_period(photo, usable, scale_px=8)
+    assert math.isnan(weave_period(np.full((72, 96, 3), 0.2), usable, scale_px=8))
+    assert math.isnan(weave_period(photo[:3, :3], everywhere(photo[:3, :3]), scale_px=8))
+    assert math.isnan(weave_period(photo, np.zeros(photo.shape[:2], bool), scale_px=8))
+    assert math.isnan(weave_period(photo, usable, scale_px=1.05))  # a yarn of a pixel: no band above it
+    with pytest.raises(MetricInputError, match="yarn scale"):
+        weave_period(photo, usable, scale_px=0)

@@ -555,6 +555,28 @@ def test_the_viewer_marks_renders_that_are_more_noise_than_texture(small, galler
     assert f"swatchlab render {SESSION} --model M --target-noise 0.2" in note
 
 
+def test_the_viewer_gives_each_renders_weave_period_and_marks_one_off_the_photographs(small, gallery_workspace, tmp_path):  # noqa: F811
+    """The weave period column: each render's, the photograph's in the heading; a render more than
+    `PERIOD_TOLERANCE` off it is marked, and a note names it."""
+    import shutil
+    import sqlite3
+
+    item = small.get(f"/api/s/{SESSION}/m/cotton").json()["items"][0]
+    copy = tmp_path / "workspace"
+    shutil.copytree(gallery_workspace, copy)
+    with sqlite3.connect(copy / "catalog.sqlite") as db:
+        db.execute("UPDATE comparisons SET photo_period_px = 7.5, render_period_px = 7.0 WHERE model = 'fiber'")
+        db.execute("UPDATE comparisons SET photo_period_px = 7.5, render_period_px = 10.0 WHERE model = 'microflake'")
+        db.execute("UPDATE comparisons SET photo_period_px = 7.5, render_period_px = NULL WHERE model = 'volume-bcsdf'")
+    html = TestClient(create_app(copy)).get(f"/s/{SESSION}/shot/{item['shot_id']}").text
+    assert "weave px</th>" in html and "(the photograph's: 7.5 px)" in html
+    rows = dict(re.findall(r"<tr><td>([a-z-]+)</td>(.*?)</tr>", html, re.S))
+    assert rows["fiber"].rstrip().endswith("<td>7</td>") and '<td class="off-period">10</td>' in rows["microflake"]
+    (note,) = re.findall(r'<p class="note" id="period-note">(.*?)</p>', html, re.S)
+    assert note.startswith("microflake: the render's weave period is more than 20 % off the photograph's 7.5 px")
+    assert "volume-bcsdf" not in note and "<td>–</td></tr>" in rows["volume-bcsdf"] + "</tr>"  # unknown: not marked
+
+
 def test_every_page_of_the_session_says_what_the_background_refinement_has_done(small, gallery_workspace, tmp_path):  # noqa: F811
     """No refinement, no line. While one runs (`catalog.refinement_status`, as `swatchlab demo` writes it) the
     session, material and shot pages say which models are quieter already, which one is at work and which

@@ -185,6 +185,10 @@ def _newest_fits(workspace: Workspace, session: str, material: str) -> list[Stor
 # A render whose relative noise per value is above this is more Monte Carlo noise than texture: the viewer says so
 # (the demo's 16 spp renders: fiber 0.6-2.2, microflake 0.3-2.2; its weave is visible at 1:1 below about 0.5).
 SPECKLE_NOISE = 0.5
+# A render's weave period (`compare.texture.weave_period`) more than this share off the photograph's is marked: it
+# does not show the weave at its period. The spectrum's rings are 1 / N wide (N the usable window's shorter side,
+# 60 in the demo), so at cotton's 7.5 px one ring off is 11 to 14 %; 20 % allows that and no more.
+PERIOD_TOLERANCE = 0.2
 BOUND_TOLERANCE = 1e-3  # a fitted value within this share of its domain's width of an end "ended at the bound"
 
 
@@ -239,6 +243,13 @@ def _fit_summary(workspace: Workspace, fit: StoredFit) -> dict:
             "warnings": list(fit.history.get("warnings", []))}  # fmt: skip
 
 
+def _off_period(comparison: StoredComparison) -> bool:
+    """Whether the render's weave period is more than `PERIOD_TOLERANCE` off the photograph's (False where either
+    is unknown)."""
+    photo, render = comparison.photo_period_px, comparison.render_period_px
+    return bool(photo and render and abs(render / photo - 1) > PERIOD_TOLERANCE)
+
+
 def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
     """One configuration: the calibrated photograph and each model's render, error images and metrics."""
     samples, comparisons = _session_rows(workspace, session)
@@ -257,7 +268,8 @@ def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
             "metrics": c.metrics,
             "render": {"quality": c.quality, "spp": c.spp, "noise": c.render_noise, "fit_id": c.fit_id,
                        "speckle": c.render_noise > SPECKLE_NOISE, "aligned": c.aligned,
-                       "shift": [c.shift_y, c.shift_x], "pixels": c.pixels, "yarn_scale_px": c.yarn_scale_px},
+                       "shift": [c.shift_y, c.shift_x], "pixels": c.pixels, "yarn_scale_px": c.yarn_scale_px,
+                       "period_px": c.render_period_px, "off_period": _off_period(c)},
         })  # fmt: skip
     image = workspace.images.get(row.image_id)
     return {
@@ -266,6 +278,8 @@ def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
         "configuration": row.configuration.to_dict(), "panes": panes, "metrics": list(METRIC_NAMES),
         "metric_info": METRIC_INFO, "auto_ev": auto_exposure_ev(rgb_of(workspace.objects.get(photo))),
         "speckle_noise": SPECKLE_NOISE, "refinement": refinement(workspace, session),
+        "photo_period_px": next((c.photo_period_px for c in by_model.values() if c.photo_period_px), None),
+        "period_tolerance": PERIOD_TOLERANCE,
         "exposure": {"iso": image.iso, "exposure_s": image.exposure_s, "f_number": image.f_number,
                      "scale": image.scale, "clipped_fraction": image.clipped_fraction},
         "processing": processing(image.recipe),

@@ -7,7 +7,7 @@ photograph's own render noise, measured per output pixel (the 2 x 2 photosites `
 units of the mean luminance: by the RMS, by the median (fireflies aside), and through the camera's lens and
 OLPF (the noise the photograph carries into its DNG, before the sensor adds its own, `sensor_noise`, which
 is recorded beside it: the truth's noise should be below the camera's). The weave's period is the peak of the radially averaged power spectrum of the
-photograph's output pixels (`compare.texture.radial_power_spectrum`), beside the period its yarn spacing
+photograph's output pixels (`compare.texture.spectrum_peak`), beside the period its yarn spacing
 predicts from the framing. `scripts/make_demo_captures.py` runs it.
 """
 
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from compare.texture import SPECTRUM_FLOOR, radial_power_spectrum
+from compare.texture import spectrum_peak
 from configuration.vocabulary import REC709_LUMINANCE
 from ingest.dng_writer import DngExposure
 from swatchlab.demo.truth import TruthSettings
@@ -68,17 +68,13 @@ def weave_period_px(image: np.ndarray) -> tuple[float, float]:
     """(period in output pixels, prominence): the peak of the radially averaged power spectrum of the output
     pixels' mean-normalised luminance, above 2 / N cycles per pixel (N the shorter side; below it the
     window leaks the mean), and how far it stands out: its power over the median ring's (0 for an image with
-    no texture; white noise alone gives about 1.3)."""
+    no texture; white noise alone gives about 1.3). `compare.texture.spectrum_peak` of the output pixels."""
     pixels = output_pixels(image)
-    frequencies, power = radial_power_spectrum(pixels, np.ones(pixels.shape[:2], dtype=bool))
-    above = (frequencies >= 2.0 / min(pixels.shape[:2])) & np.isfinite(power)
-    if not above.any():
+    period, prominence = spectrum_peak(pixels, np.ones(pixels.shape[:2], dtype=bool),
+                                       low_frequency=2.0 / min(pixels.shape[:2]))  # fmt: skip
+    if math.isnan(period):
         raise ValueError(f"weave period of a {pixels.shape[1]} x {pixels.shape[0]} image: too small to measure")
-    peak = int(np.flatnonzero(above)[np.argmax(power[above])])
-    if power[peak] <= SPECTRUM_FLOOR:  # no texture (a flat image's power is rounding error)
-        return 1.0 / float(frequencies[peak]), 0.0
-    prominence = float(power[peak]) / max(float(np.median(power[above])), SPECTRUM_FLOOR)
-    return 1.0 / float(frequencies[peak]), prominence
+    return period, prominence
 
 
 def _optics(image: np.ndarray, exposure) -> np.ndarray:

@@ -4,7 +4,7 @@ Metrics and error images come from `compare`; this job feeds them from the
 workspace, stores the calibrated photograph and the error images as objects,
 and one catalogue row per comparison. A render already compared under the same
 calibration (and alignment setting) is reported `unchanged`, not recomputed
-(unless that comparison predates the yarn-scale metrics: it is made again, so
+(unless that comparison predates the yarn-scale metrics or the weave periods: it is made again, so
 an old workspace gains them on its next compare).
 
 The yarn-scale metrics (`compare.texture`) take one yarn period in pixels:
@@ -107,7 +107,9 @@ def _compare_locked(workspace: Workspace, session_name: str, settings: CompareSe
                           "shift": [found.shift_y, found.shift_x] if found else None,
                           "pixels": found.pixels if found else None,
                           "yarn_scale_px": found.yarn_scale_px if found else None, **metrics,
-                          "spectrum_noise_removed": found.spectrum_noise_removed if found else None}  # fmt: skip
+                          "spectrum_noise_removed": found.spectrum_noise_removed if found else None,
+                          **{name: _as_stored(getattr(found, name)) if found else None
+                             for name in ("photo_period_px", "render_period_px")}}  # fmt: skip
         if error:
             results[index]["error"] = error
         if on_progress:
@@ -116,7 +118,7 @@ def _compare_locked(workspace: Workspace, session_name: str, settings: CompareSe
     pending, jobs = [], []
     for index, item in enumerate(renders):
         found = workspace.comparisons.find(item.render.id, calibration_id, align)
-        if found is not None and found.yarn_scale_px is not None:  # None: made before the yarn-scale metrics
+        if found is not None and not _predates_metrics(found):
             comparison_ids.append(found.id)
             finish(index, item, "unchanged", found)
             continue
@@ -162,8 +164,18 @@ def comparison_record(item: ShotRender, result, *, calibration_id: int | None, a
         flip=metrics["flip"], delta_e=metrics["delta_e_mean_colour"], pixels=metrics["pixels"],
         seconds=result.seconds, yarn_scale_px=metrics["yarn_scale_px"], yarn_scale_error=metrics["yarn_scale_error"],
         histogram_distance=metrics["histogram_distance"], spectrum_distance=metrics["spectrum_distance"],
-        spectrum_noise_removed=metrics["spectrum_noise_removed"],
+        spectrum_noise_removed=metrics["spectrum_noise_removed"], photo_period_px=metrics["photo_period_px"],
+        render_period_px=metrics["render_period_px"],
     )  # fmt: skip
+
+
+def _predates_metrics(found) -> bool:
+    """Whether a stored comparison was made before the metrics this code computes: before the yarn-scale
+    metrics (no scale), or before the weave periods (a spectrum distance, so a band to find a period in, but
+    neither period). It is then made again."""
+    if found.yarn_scale_px is None:
+        return True
+    return found.spectrum_distance is not None and found.photo_period_px is None and found.render_period_px is None
 
 
 def _as_stored(value):
