@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 from pathlib import Path
 
 STATUS_FOLDER = "refinement"
@@ -22,16 +23,34 @@ def write_status(root: Path, session: str, status: dict) -> None:
     """Replace the session's refinement status with `status` (JSON-ready)."""
     path = status_path(root, session)
     path.parent.mkdir(exist_ok=True)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     temporary.write_text(json.dumps(status, indent=1))
     os.replace(temporary, path)
 
 
 def read_status(root: Path, session: str) -> dict | None:
     """The session's refinement status, or None when none was written (or it cannot be read: the gallery then
-    shows none rather than failing)."""
+    shows none rather than failing). One that says it is at work but whose process (`pid`) is gone (killed
+    before it could say otherwise) reads as stopped."""
     try:
         status = json.loads(status_path(root, session).read_text())
     except (OSError, ValueError):
         return None
-    return status if isinstance(status, dict) else None
+    if not isinstance(status, dict):
+        return None
+    if status.get("state") in ("waiting", "running") and isinstance(status.get("pid"), int) and not _alive(status["pid"]):
+        status = {**status, "state": "stopped", "current": None}
+    return status
+
+
+def _alive(pid: int) -> bool:
+    """Whether a process `pid` runs on this machine (signal 0 checks without sending one)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's: it exists
+        return True
+    return True

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import statistics
 import subprocess
@@ -96,11 +97,13 @@ class BackgroundRefinement:
         self._child: subprocess.Popen | None = None
         self._stopping = threading.Event()
         self._lock = threading.Lock()  # a child starts, or the refinement stops: never both at once
+        self._status_lock = threading.Lock()  # the thread and `stop` both write the status
         self._thread = threading.Thread(target=self._run, name="refinement", daemon=True)
         models = list(dict.fromkeys(step.model for step in steps))
         self.status = {"session": session, "state": "waiting", "target_noise": settings.target_noise,
                        "max_seconds": settings.max_seconds, "models": models, "done": [], "current": None,
-                       "summary": {}, "started": time.time(), "log": str(self.log_folder / "refinement.log")}  # fmt: skip
+                       "summary": {}, "started": time.time(), "log": str(self.log_folder / "refinement.log"),
+                       "pid": os.getpid()}  # fmt: skip
 
     def start(self) -> None:
         self.log_folder.mkdir(exist_ok=True)
@@ -111,23 +114,35 @@ class BackgroundRefinement:
         self._thread.join(timeout)
 
     def stop(self) -> None:
-        """Stop the step at work as Ctrl+C would (SIGINT; killed after `STOP_WAIT_S`) and run no other."""
+        """Stop the step at work as Ctrl+C would (SIGINT; killed after `STOP_WAIT_S`, or at once on a second
+        Ctrl+C) and run no other. The status then says stopped (unless it had finished), however this ends."""
         with self._lock:
             self._stopping.set()
             child = self._child
-        if child is not None and child.poll() is None:
-            child.send_signal(signal.SIGINT)
-            try:
-                child.wait(STOP_WAIT_S)
-            except subprocess.TimeoutExpired:
+        try:
+            if child is not None and not _exited(child, 0.5):  # the terminal's Ctrl+C reached it too
+                self._say(f"stopping: the step at work ends after the render in hand (up to {STOP_WAIT_S:g} s;"
+                          " Ctrl+C again ends it now)")  # fmt: skip
+                child.send_signal(signal.SIGINT)
+                if not _exited(child, STOP_WAIT_S):
+                    child.kill()
+        except KeyboardInterrupt:
+            if child is not None:
                 child.kill()
-                child.wait()
-        if self._thread.ident is not None:  # started
-            self._thread.join(STOP_WAIT_S)
+            raise
+        finally:
+            try:
+                if self._thread.ident is not None:  # started
+                    self._thread.join(STOP_WAIT_S)
+            except KeyboardInterrupt:
+                pass
+            if self.status["state"] in ("waiting", "running"):
+                self._write(state="stopped", current=None)
 
     def _write(self, **changes) -> None:
-        self.status.update(changes, updated=time.time())
-        write_status(self.root, self.session, self.status)
+        with self._status_lock:
+            self.status.update(changes, updated=time.time())
+            write_status(self.root, self.session, self.status)
 
     def _say(self, text: str) -> None:
         print(f"[refine] {text}", file=self.out, flush=True)
@@ -178,6 +193,14 @@ class BackgroundRefinement:
         finally:
             if stdout is not log:
                 stdout.close()
+
+
+def _exited(child: subprocess.Popen, seconds: float) -> bool:
+    try:
+        child.wait(seconds)
+        return True
+    except subprocess.TimeoutExpired:
+        return False
 
 
 def _summary_of(report: Path) -> dict:

@@ -60,6 +60,21 @@ def _refined(root, steps: list[Step], settings: RefinementSettings | None = None
     return read_status(root, "demo"), (root / "said.txt").read_text()
 
 
+def _stopped_mid_step(root, steps: list[Step], *, settle_s: float = 0.0) -> tuple[float, str]:
+    """(seconds `stop` took, what was said): `steps` started, stopped once the first is at work (and `settle_s`
+    more, for its child to be running)."""
+    with open(root / "said.txt", "w") as said:
+        refinement = BackgroundRefinement(root, "demo", steps, RefinementSettings(), out=said)
+        refinement.start()
+        deadline = time.monotonic() + 30
+        while read_status(root, "demo").get("current") != "fiber" and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(settle_s)
+        started = time.monotonic()
+        refinement.stop()
+    return time.monotonic() - started, (root / "said.txt").read_text()
+
+
 def test_steps_run_in_order_and_each_is_in_the_status(tmp_path):
     steps = [Step("fiber", "render", _python('print(\'{"renders": [{"noise": 0.19, "spp": 300, "target_noise": 0.2}]}\')')),
              Step("fiber", "compare", _python("print('compared')"))]  # fmt: skip
@@ -86,15 +101,8 @@ def test_stopping_interrupts_the_step_at_work_and_runs_no_other(tmp_path):
     marker = tmp_path / "second-ran"
     steps = [Step("fiber", "render", _python("import time; time.sleep(120)")),
              Step("fiber", "compare", _python(f"open({str(marker)!r}, 'w')"))]  # fmt: skip
-    with open(tmp_path / "said.txt", "w") as said:
-        refinement = BackgroundRefinement(tmp_path, "demo", steps, RefinementSettings(), out=said)
-        refinement.start()
-        deadline = time.monotonic() + 30
-        while read_status(tmp_path, "demo").get("current") != "fiber" and time.monotonic() < deadline:
-            time.sleep(0.05)
-        started = time.monotonic()
-        refinement.stop()
-    assert time.monotonic() - started < 10 and not marker.exists()
+    seconds, _ = _stopped_mid_step(tmp_path, steps)
+    assert seconds < 10 and not marker.exists()
     assert read_status(tmp_path, "demo")["state"] == "stopped"
 
 
@@ -164,3 +172,33 @@ def test_a_step_that_ctrl_c_stopped_is_a_stopped_refinement_not_a_failed_one(tmp
     steps = [Step("fiber", "render", _python("import sys; sys.exit(130)")), Step("fiber", "compare", _python(""))]
     status, said = _refined(tmp_path, steps)
     assert status["state"] == "stopped" and status["done"] == [] and "failed" not in status and said == ""
+
+
+def test_a_step_that_ignores_ctrl_c_is_killed_and_the_status_still_says_stopped(tmp_path, monkeypatch):
+    """A child busy past the stop's wait (a render in native code finishing its samples) is killed; the user
+    is told what is being waited for; the status ends stopped whoever writes last."""
+    import swatchlab.refinement as refinement_module
+
+    monkeypatch.setattr(refinement_module, "STOP_WAIT_S", 1.0)
+    deaf = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); time.sleep(120)"
+    steps = [Step("fiber", "render", _python(deaf)), Step("fiber", "compare", _python(""))]
+    seconds, said = _stopped_mid_step(tmp_path, steps, settle_s=0.5)  # the child is up and ignores SIGINT
+    assert seconds < 10 and read_status(tmp_path, "demo")["state"] == "stopped"
+    assert "[refine] stopping: the step at work ends after the render in hand" in said
+
+
+def test_a_refinement_whose_process_is_gone_reads_as_stopped(tmp_path):
+    """Killed before it could say so (SIGKILL, a power cut), its status would say running forever: the pid it
+    records tells the gallery otherwise."""
+    import os
+    import subprocess
+
+    from catalog.refinement_status import write_status
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    write_status(tmp_path, "demo", {"state": "running", "current": "fiber", "pid": int(gone.stdout)})
+    assert read_status(tmp_path, "demo")["state"] == "stopped" and read_status(tmp_path, "demo")["current"] is None
+    write_status(tmp_path, "demo", {"state": "running", "current": "fiber", "pid": os.getpid()})
+    assert read_status(tmp_path, "demo")["state"] == "running"
+    write_status(tmp_path, "demo", {"state": "finished", "pid": int(gone.stdout)})
+    assert read_status(tmp_path, "demo")["state"] == "finished"
