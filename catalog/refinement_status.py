@@ -38,7 +38,8 @@ def read_status(root: Path, session: str) -> dict | None:
         return None
     if not isinstance(status, dict):
         return None
-    if status.get("state") in ("waiting", "running") and isinstance(status.get("pid"), int) and not _alive(status["pid"]):
+    pid = status.get("pid")
+    if status.get("state") == "running" and isinstance(pid, int) and not _alive(pid):
         status = {**status, "state": "stopped", "current": None}
     return status
 

@@ -250,8 +250,9 @@ def weave_period(image: np.ndarray, usable: np.ndarray, *, scale_px: float) -> f
     repeat of two yarns (half the yarn frequency, 1 / (2 `scale_px`), as `spectrum_bands`; never below 2 / N,
     where the window leaks the mean) to the Nyquist (`spectrum_peak`), a local maximum of the spectrum. A
     photograph and a render of the same weave peak at about the same period wherever their yarns lie; a render
-    that does not resolve the weave (a coarse voxel grid, say) peaks elsewhere, or nowhere in the band. NaN for a textureless image, and where `spectrum_bands` has no
-    band (a yarn of about a pixel, or a window of a few pixels)."""
+    that does not resolve the weave (a coarse voxel grid, say) peaks elsewhere, or nowhere in the band. NaN for a
+    textureless image, and where `spectrum_bands` has no band (a yarn of about a pixel, or a window of a few
+    pixels)."""
     image, usable = np.asarray(image, dtype=np.float64), np.asarray(usable, dtype=bool)
     if not usable.any():
         return math.nan

@@ -66,8 +66,8 @@ def refinement_steps(root: Path, session: str, models: tuple[str, ...], settings
     where = ("--workspace", str(root), "--jobs", str(jobs)) + (("--scheduler", scheduler) if scheduler else ())
     steps = []
     for model in models:
-        render = ("render", session, "--model", model, "--quality", quality, "--seed", str(seed),
-                  "--target-noise", f"{settings.target_noise:g}", "--max-seconds", f"{settings.max_seconds:g}")  # fmt: skip
+        render = ("render", session, "--model", model, "--quality", quality, "--seed", str(seed), "--target-noise",
+                  f"{settings.target_noise:g}", "--max-seconds", f"{settings.max_seconds:g}")  # fmt: skip
         first = ("--spp", str(spp)) if spp else ()
         steps.append(Step(model, "render", (*base, *render, *first, *where, "--json")))
         steps.append(Step(model, "compare", (*base, "compare", session, *where)))
@@ -100,7 +100,7 @@ class BackgroundRefinement:
         self._status_lock = threading.Lock()  # the thread and `stop` both write the status
         self._thread = threading.Thread(target=self._run, name="refinement", daemon=True)
         models = list(dict.fromkeys(step.model for step in steps))
-        self.status = {"session": session, "state": "waiting", "target_noise": settings.target_noise,
+        self.status = {"session": session, "state": "new", "target_noise": settings.target_noise,
                        "max_seconds": settings.max_seconds, "models": models, "done": [], "current": None,
                        "summary": {}, "started": time.time(), "log": str(self.log_folder / "refinement.log"),
                        "pid": os.getpid()}  # fmt: skip
@@ -131,12 +131,13 @@ class BackgroundRefinement:
                 child.kill()
             raise
         finally:
+            started = self._thread.ident is not None  # never started (the gallery could not listen): nothing to say
             try:
-                if self._thread.ident is not None:  # started
+                if started:
                     self._thread.join(STOP_WAIT_S)
             except KeyboardInterrupt:
                 pass
-            if self.status["state"] in ("waiting", "running"):
+            if started and self.status["state"] == "running":
                 self._write(state="stopped", current=None)
 
     def _write(self, **changes) -> None:
@@ -161,7 +162,8 @@ class BackgroundRefinement:
                     self._stopping.set()
                     break
                 if code != 0:
-                    self._say(f"{step.model} {step.kind} failed (exit {code}); the gallery keeps what it had. See {log.name}")
+                    self._say(f"{step.model} {step.kind} failed (exit {code}); the gallery keeps what it had."
+                              f" See {log.name}")  # fmt: skip
                     self._write(state="failed", current=None, failed=f"{step.model} {step.kind} (exit {code})")
                     return
                 if step.kind == "render":

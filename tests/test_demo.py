@@ -283,8 +283,8 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     colour = {(a["material"], a["model"], a["split"]): a["delta_e"] for a in stages["compare"]["aggregates"]}
     assert colour["cotton", "fiber", "holdout"] < 0.5 * colour["silk", "fiber", "holdout"]
     # The weave's period (the spectrum's peak from two yarns to the pixel): cotton's photographs show their yarn
-    # period, and the fiber model's renders show the photographs' (measured at 16 spp: 15 of 16 within 20 %, the
-    # volume models 11 and 10 of 16 on their 100 um grid).
+    # period, and the fiber model's renders show the photographs' (measured on `make demo`'s 16 spp renders, 23 Dec:
+    # 15 of 16 within 20 %, the volume models 11 and 10 of 16 on their 100 um grid).
     cotton = [c for c in comparisons if c["material"] == "cotton"]
     photo_periods = [c["photo_period_px"] for c in cotton if c["photo_period_px"]]
     assert abs(float(np.median(photo_periods)) / cotton[0]["yarn_scale_px"] - 1) < 0.2

@@ -40,7 +40,8 @@ def test_refinement_settings_refuse_what_no_render_could_do(field, value):
 
 
 def test_a_render_reports_summary_counts_what_stopped_above_the_target():
-    report = {"renders": [{"noise": 0.18, "spp": 256, "target_noise": 0.2}, {"noise": 0.6, "spp": 2048, "target_noise": 0.2},
+    report = {"renders": [{"noise": 0.18, "spp": 256, "target_noise": 0.2},
+                          {"noise": 0.6, "spp": 2048, "target_noise": 0.2},
                           {"noise": 0.2, "spp": 512, "target_noise": 0.2}, {"status": "failed", "noise": None}]}  # fmt: skip
     assert render_summary(report) == {"renders": 3, "median_noise": 0.2, "max_noise": 0.6, "median_spp": 512,
                                       "above_target": 1}  # fmt: skip
@@ -76,7 +77,8 @@ def _stopped_mid_step(root, steps: list[Step], *, settle_s: float = 0.0) -> tupl
 
 
 def test_steps_run_in_order_and_each_is_in_the_status(tmp_path):
-    steps = [Step("fiber", "render", _python('print(\'{"renders": [{"noise": 0.19, "spp": 300, "target_noise": 0.2}]}\')')),
+    reported = '{"renders": [{"noise": 0.19, "spp": 300, "target_noise": 0.2}]}'
+    steps = [Step("fiber", "render", _python(f"print({reported!r})")),
              Step("fiber", "compare", _python("print('compared')"))]  # fmt: skip
     status, said = _refined(tmp_path, steps, RefinementSettings(0.2, 30))
     assert status["state"] == "finished" and status["done"] == ["fiber"] and status["current"] is None
@@ -153,7 +155,8 @@ def test_a_refinement_renders_the_sessions_shots_quieter_and_the_gallery_shows_t
         refinement.start()
         refinement.join(600)
     status = read_status(copy, SESSION)
-    assert status["state"] == "finished", (tmp_path / "said.txt").read_text() + (copy / "logs" / "refinement.log").read_text()
+    said, log = (tmp_path / "said.txt").read_text(), (copy / "logs" / "refinement.log").read_text()
+    assert status["state"] == "finished", said + log
     assert status["summary"]["fiber"]["renders"] == len(SHOTS)
     workspace = Workspace(copy)
     after = {(c.shot_id, c.model): c for c in workspace.comparisons.of_session(SESSION)}
@@ -164,6 +167,13 @@ def test_a_refinement_renders_the_sessions_shots_quieter_and_the_gallery_shows_t
             assert comparison.id != before[(shot_id, model)].id
         else:
             assert render.target_noise is None
+
+
+def test_a_refinement_stopped_before_it_started_writes_no_status(tmp_path):
+    """The gallery could not listen (its port taken): the demo stops a refinement it never started, and the
+    workspace gains no status saying one stopped."""
+    BackgroundRefinement(tmp_path, "demo", [Step("fiber", "render", _python(""))], RefinementSettings()).stop()
+    assert read_status(tmp_path, "demo") is None
 
 
 def test_a_step_that_ctrl_c_stopped_is_a_stopped_refinement_not_a_failed_one(tmp_path):

@@ -101,7 +101,7 @@ def refinement(workspace: Workspace, session: str) -> dict | None:
     serves), as the pages say it: its state, target noise, the models done and the one at work; None when no
     refinement was started."""
     status = read_status(workspace.root, session)
-    if status is None or status.get("state") not in ("waiting", "running", "finished", "stopped", "failed"):
+    if status is None or status.get("state") not in ("running", "finished", "stopped", "failed"):
         return None
     done = [m for m in status.get("done", []) if isinstance(m, str)]
     pending = [m for m in status.get("models", []) if isinstance(m, str) and m not in done]
