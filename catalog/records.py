@@ -157,8 +157,14 @@ class ComparisonRecord:
     spectrum_noise_removed: bool | None = field(default=None, kw_only=True)
     # The weave's period in pixels in the photograph and in the render (`compare.texture.weave_period`): does
     # the render show the weave at its period? None before (catalogue schema 9), or where neither shows one.
+    # Both along `weave_direction_deg`, the photograph's strongest frequency's (None before schema 11, when the
+    # periods were each image's radially averaged spectrum's peak).
     photo_period_px: float | None = field(default=None, kw_only=True)
     render_period_px: float | None = field(default=None, kw_only=True)
+    weave_direction_deg: float | None = field(default=None, kw_only=True)
+    # The version of the metrics' definitions that computed it (`compare.metrics.METRICS_VERSION`); None before
+    # schema 11. A comparison at an older version is made again.
+    metrics_version: int | None = field(default=None, kw_only=True)
 
     @property
     def metrics(self) -> dict[str, float]:

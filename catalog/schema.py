@@ -200,6 +200,13 @@ MIGRATIONS: tuple[str, ...] = (
     ALTER TABLE comparisons ADD COLUMN photo_period_px REAL;
     ALTER TABLE comparisons ADD COLUMN render_period_px REAL;
     """,
+    # 10 -> 11: the direction (degrees) along which both periods are measured, the photograph's strongest
+    # frequency's (NULL before, when each period was its image's radially averaged spectrum's peak), and the
+    # version of the metrics' definitions that computed the comparison (NULL before).
+    """
+    ALTER TABLE comparisons ADD COLUMN weave_direction_deg REAL;
+    ALTER TABLE comparisons ADD COLUMN metrics_version INTEGER;
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)

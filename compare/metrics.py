@@ -41,6 +41,13 @@ class MetricInputError(ValueError):
     """The images cannot be compared as given; the message says which and why."""
 
 
+# The version of what `compare_images` computes, stored with every comparison: a comparison stored at an older one
+# is made again by the next `compare`. 1: the pixel metrics; 2: the texture metrics (yarn scale, histogram,
+# spectrum; catalogue schema 8) and the weave periods (each image's radially averaged spectrum's peak, schema 10);
+# 3: both periods along the photograph's strongest direction (schema 11, 23 Dec).
+METRICS_VERSION = 3
+
+
 @dataclass(frozen=True)
 class Metrics:
     rmse: float
@@ -58,9 +65,12 @@ class Metrics:
     yarn_scale_error: float | None = None
     spectrum_distance: float | None = None
     spectrum_noise_removed: bool = False  # the render's noise image was taken out of its spectrum (`spectrum_distance`)
-    # The weave's period in pixels in each image (`compare.texture.weave_period`); None without a yarn period.
+    # The weave's period in pixels in each image (`compare.texture.weave_period`), both along the direction of the
+    # photograph's strongest frequency (`weave_direction`, degrees); None without a yarn period.
     photo_period_px: float | None = None
     render_period_px: float | None = None
+    weave_direction_deg: float | None = None
+    metrics_version: int = METRICS_VERSION
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -186,9 +196,11 @@ def _texture_metrics(photo: np.ndarray, render: np.ndarray, usable: np.ndarray, 
         values["spectrum_distance"] = texture.spectrum_distance(photo, render, usable, scale_px=scale,
                                                                 render_noise=render_noise)  # fmt: skip
         values["spectrum_noise_removed"] = render_noise is not None
-        values["photo_period_px"] = texture.weave_period(photo, usable, scale_px=scale)
-        values["render_period_px"] = texture.weave_period(render, usable, scale_px=scale)
+        direction = texture.weave_direction(photo, usable, scale_px=scale)
+        values["weave_direction_deg"] = direction
+        values["photo_period_px"] = texture.weave_period(photo, usable, scale_px=scale, direction_deg=direction)
+        values["render_period_px"] = texture.weave_period(render, usable, scale_px=scale, direction_deg=direction)
     elif scale is not None:
         values["yarn_scale_error"] = values["spectrum_distance"] = math.nan
-        values["photo_period_px"] = values["render_period_px"] = math.nan
+        values["photo_period_px"] = values["render_period_px"] = values["weave_direction_deg"] = math.nan
     return values

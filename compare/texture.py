@@ -148,12 +148,18 @@ def contrast_periodogram(image: np.ndarray, usable: np.ndarray) -> tuple[np.ndar
     the mask has holes (clipped pixels), a raised-cosine taper to 0 over `HOLE_TAPER_PX` towards each hole.
     The power |FFT|^2 is divided by the sum of the squared window, so that it sums to the windowed contrast's
     variance (Parseval). An image with no positive mean (a black render) has no contrast: zero power."""
+    fy, fx, power = _periodogram(image, usable)
+    return np.hypot(fy, fx), power
+
+
+def _periodogram(image: np.ndarray, usable: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(frequency along y, frequency along x, power): `contrast_periodogram`'s samples, NumPy's FFT order."""
     lum, mask, mean, window, _ = _windowed_luminance(image, usable)
     contrast = np.where(mask, lum / mean - 1.0, 0.0) if mean > 0 else np.zeros_like(lum)
     power = np.abs(np.fft.fft2(contrast * window)) ** 2 / max(float(np.sum(window**2)), 1e-300)
     height, width = lum.shape
-    radius = np.hypot(*np.meshgrid(np.fft.fftfreq(height), np.fft.fftfreq(width), indexing="ij"))
-    return radius, power
+    fy, fx = np.meshgrid(np.fft.fftfreq(height), np.fft.fftfreq(width), indexing="ij")
+    return fy, fx, power
 
 
 def _windowed_luminance(image: np.ndarray, usable: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray,
@@ -233,7 +239,13 @@ def spectrum_peak(image: np.ndarray, usable: np.ndarray, *, low_frequency: float
     A render's Monte Carlo noise adds the same power to every ring (`noise_power`), so it does not move the
     peak; only the rings' own scatter can, where the noise's power is many times the weave's."""
     frequencies, power = radial_power_spectrum(image, usable)
-    above = (frequencies >= low_frequency) & (frequencies > 0) & np.isfinite(power)
+    return _strongest_ring(frequencies, power, low_frequency, local_maximum=local_maximum)
+
+
+def _strongest_ring(frequencies: np.ndarray, power: np.ndarray, low_frequency: float, *,
+                    local_maximum: bool) -> tuple[float, float]:  # fmt: skip
+    """`spectrum_peak` of a spectrum given as rings (`frequencies`, `power`; NaN where a ring is empty)."""
+    above = (frequencies >= low_frequency) & (frequencies > 0) & (frequencies <= 0.5) & np.isfinite(power)
     if local_maximum:
         padded = np.concatenate(([np.inf], np.where(np.isfinite(power), power, np.inf), [-np.inf]))
         above &= (power > padded[:-2]) & (power > padded[2:])
@@ -245,22 +257,85 @@ def spectrum_peak(image: np.ndarray, usable: np.ndarray, *, low_frequency: float
     return 1.0 / float(frequencies[peak]), float(power[peak]) / max(float(np.median(power[above])), SPECTRUM_FLOOR)
 
 
-def weave_period(image: np.ndarray, usable: np.ndarray, *, scale_px: float) -> float:
-    """The weave's period in pixels as the image shows it: the strongest ring of its power spectrum from the
-    repeat of two yarns (half the yarn frequency, 1 / (2 `scale_px`), as `spectrum_bands`; never below 2 / N,
-    where the window leaks the mean) to the Nyquist (`spectrum_peak`), a local maximum of the spectrum. A
-    photograph and a render of the same weave peak at about the same period wherever their yarns lie; a render
-    that does not resolve the weave (a coarse voxel grid, say) peaks elsewhere, or nowhere in the band. NaN for a
-    textureless image, and where `spectrum_bands` has no band (a yarn of about a pixel, or a window of a few
-    pixels)."""
+def directional_power_spectrum(image: np.ndarray, usable: np.ndarray, *,
+                               direction_deg: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(frequencies, power): the `contrast_periodogram` along one direction of frequency. Its samples within one
+    FFT sample (1 / N, N the usable window's shorter side) of the line through the origin at `direction_deg`
+    are averaged in rings of width 1 / N by their distance along the line (both ways: a real image's spectrum is
+    symmetric), ring k centred on k / N, k = 0 .. N/2. The direction is that of the frequency vector in the
+    image, degrees from its x axis towards its rows' order: 0 is a texture that varies along each row (vertical
+    yarns), 90 one that varies down the columns. A ring that holds no sample has NaN power."""
+    fy, fx, power = _periodogram(image, usable)
+    n = min(power.shape)
+    angle = math.radians(float(direction_deg))
+    along = fx * math.cos(angle) + fy * math.sin(angle)
+    across = fy * math.cos(angle) - fx * math.sin(angle)
+    ring = np.rint(np.abs(along) * n).astype(np.int64)
+    inside = (np.abs(across) <= 1.0 / n + 1e-12) & (ring <= n // 2)
+    sums = np.bincount(ring[inside], weights=power[inside], minlength=n // 2 + 1)
+    counts = np.bincount(ring[inside], minlength=n // 2 + 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.arange(n // 2 + 1) / n, np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
+
+
+def _weave_band(image, usable, scale_px) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """(image, usable as arrays, the lowest frequency of the band a weave's period is looked for in, as
+    `spectrum_bands`'s; None without a usable pixel or a band)."""
     image, usable = np.asarray(image, dtype=np.float64), np.asarray(usable, dtype=bool)
+    checked_scale(scale_px)
     if not usable.any():
-        return math.nan
+        return image, usable, None
     rows, cols = _window(usable)
     edges = spectrum_bands(scale_px, min(rows.stop - rows.start, cols.stop - cols.start))
-    if edges is None:
+    return image, usable, None if edges is None else float(edges[0])
+
+
+def weave_direction(image: np.ndarray, usable: np.ndarray, *, scale_px: float) -> float:
+    """The direction of the image's strongest spatial frequency in the weave's band, in degrees in [0, 180) (as
+    `directional_power_spectrum` measures it): the largest sample of its periodogram, smoothed over 3 x 3 samples
+    (one sample's power scatters as much as its mean), from half the yarn frequency (`spectrum_bands`) to the
+    Nyquist. A photograph of a weave has it across its most contrasted yarns. NaN where the image has no texture
+    or no band (`weave_period`)."""
+    from scipy.ndimage import uniform_filter
+
+    image, usable, low = _weave_band(image, usable, scale_px)
+    if low is None:
         return math.nan
-    period, prominence = spectrum_peak(image, usable, low_frequency=float(edges[0]), local_maximum=True)
+    fy, fx, power = _periodogram(image, usable)
+    smoothed = uniform_filter(power, size=3, mode="wrap")
+    radius = np.hypot(fy, fx)
+    band = (radius >= low) & (radius <= 0.5)
+    if not band.any() or smoothed[band].max() <= SPECTRUM_FLOOR:
+        return math.nan
+    peak = np.flatnonzero(band.ravel())[np.argmax(smoothed[band])]
+    return float(np.degrees(np.arctan2(fy.ravel()[peak], fx.ravel()[peak])) % 180.0)
+
+
+def weave_period(image: np.ndarray, usable: np.ndarray, *, scale_px: float,
+                 direction_deg: float | None = None) -> float:  # fmt: skip
+    """The weave's period in pixels as the image shows it along one direction: the strongest local maximum of its
+    `directional_power_spectrum` at `direction_deg` (default: the image's own `weave_direction`) from the repeat
+    of two yarns (half the yarn frequency, 1 / (2 `scale_px`), as `spectrum_bands`; never below 2 / N, where the
+    window leaks the mean) to the Nyquist. A comparison measures the render along its photograph's direction.
+
+    Along one direction, not over all: a weave's spectrum is a lattice, and which of its points is strongest
+    depends on how the yarns are shaded. A plain weave's yarns give its period P across them; its crossings,
+    bright where one yarn is on top and dark where the other is, give a checkerboard whose frequency lies on the
+    diagonal, at 1 / (P sqrt 2). The demo's photographs peak across their yarns (7.5 px on cotton) and its
+    volume models' renders, which show the crossings, on the diagonal (10 px): the radially averaged spectrum
+    called them off their photograph's period, where along the photograph's direction they peak at it (measured
+    23 Dec). A render that does not show the weave at its period, or not in that direction (another weave, a
+    rotated sample, a grid too coarse for its yarns), peaks elsewhere or nowhere. NaN for a textureless image,
+    and where `spectrum_bands` has no band (a yarn of about a pixel, or a window of a few pixels)."""
+    image, usable, low = _weave_band(image, usable, scale_px)
+    if low is None:
+        return math.nan
+    if direction_deg is None:
+        direction_deg = weave_direction(image, usable, scale_px=scale_px)
+    if not math.isfinite(direction_deg):
+        return math.nan
+    frequencies, power = directional_power_spectrum(image, usable, direction_deg=direction_deg)
+    period, prominence = _strongest_ring(frequencies, power, low, local_maximum=True)
     return period if prominence > 0 else math.nan
 
 

@@ -4,6 +4,7 @@ score worse, fit and held-out shots aggregate apart, a re-run recomputes nothing
 import json
 import math
 import sqlite3
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -149,3 +150,24 @@ def test_comparisons_made_before_the_yarn_scale_metrics_are_made_again_and_the_t
     assert tables.returncode == 0, tables.stderr
     header = tables.stdout.splitlines()[0]
     assert "yarn px" in header and all(metric.label in header for metric in METRICS.values())
+
+
+def test_a_comparison_is_made_again_when_it_predates_the_metrics_this_code_computes(compared):
+    """A comparison stored by older definitions of the metrics (`METRICS_VERSION`; none recorded before
+    catalogue schema 11, when the weave periods were each image's radially averaged spectrum's peak) is made
+    again by the next compare, at this version; one at this version is kept."""
+    from compare.metrics import METRICS_VERSION
+
+    workspace = compared[0]
+    db = sqlite3.connect(workspace / "catalog.sqlite")
+    assert {row[0] for row in db.execute("SELECT metrics_version FROM comparisons")} == {METRICS_VERSION}
+    with db:
+        db.execute("UPDATE comparisons SET metrics_version = NULL, weave_direction_deg = NULL"
+                   " WHERE aligned = 0 AND shot_id = (SELECT MIN(shot_id) FROM comparisons)")  # fmt: skip
+        older = db.execute("SELECT COUNT(*) FROM comparisons WHERE metrics_version IS NULL").fetchone()[0]
+    assert older > 0
+    again = cli(workspace, "compare", "test-session", "--json")
+    assert again.returncode == 0, again.stderr
+    statuses = Counter(c["status"] for c in json.loads(again.stdout)["comparisons"])
+    assert statuses == Counter(compared=older, unchanged=len(SHOTS) - older) and older < len(SHOTS)
+    assert cli(workspace, "compare", "test-session", "--json").stdout.count('"unchanged"') == len(SHOTS)

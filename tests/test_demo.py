@@ -282,15 +282,18 @@ def test_swatchlab_demo_runs_and_says_where_everything_is(demo_run):
     assert min(c["yarn_scale_error"] for c in comparisons) > 0.03 and min(c["delta_e"] for c in comparisons) > 1.0
     colour = {(a["material"], a["model"], a["split"]): a["delta_e"] for a in stages["compare"]["aggregates"]}
     assert colour["cotton", "fiber", "holdout"] < 0.5 * colour["silk", "fiber", "holdout"]
-    # The weave's period (the spectrum's peak from two yarns to the pixel): cotton's photographs show their yarn
-    # period, and the fiber model's renders show the photographs' (measured on `make demo`'s 16 spp renders, 23 Dec:
-    # 15 of 16 within 20 %, the volume models 11 and 10 of 16 on their 100 um grid).
+    # The weave's period (the spectrum's peak from two yarns to the pixel, along the photograph's strongest
+    # direction): cotton's photographs show their yarn period, and every model's renders show the photographs'
+    # (measured on `make demo`'s 16 spp renders, 23 Dec: fiber 16, Volume/BCSDF 15, microflake 14 of 16 within
+    # 20 %; the radially averaged spectrum's peak, before, gave 15, 11 and 10: it took the volume models' crossings
+    # for their period).
     cotton = [c for c in comparisons if c["material"] == "cotton"]
     photo_periods = [c["photo_period_px"] for c in cotton if c["photo_period_px"]]
     assert abs(float(np.median(photo_periods)) / cotton[0]["yarn_scale_px"] - 1) < 0.2
-    fiber = [c for c in cotton if c["model"] == "fiber"]
-    assert sum(abs(c["render_period_px"] / c["photo_period_px"] - 1) <= 0.2 for c in fiber
-               if c["render_period_px"] and c["photo_period_px"]) >= 12  # fmt: skip
+    for model in MODELS:
+        renders = [c for c in cotton if c["model"] == model]
+        assert sum(abs(c["render_period_px"] / c["photo_period_px"] - 1) <= 0.2 for c in renders
+                   if c["render_period_px"] and c["photo_period_px"]) >= 12, model  # fmt: skip
     with Workspace(workspace) as ws:
         rows = ws.database.execute(
             "SELECT r.width, r.height, i.width, i.height, r.object_sha256 FROM renders r"

@@ -17,6 +17,8 @@ from compare.texture import (
     radial_power_spectrum,
     spectrum_bands,
     spectrum_distance,
+    spectrum_peak,
+    weave_direction,
     weave_period,
     yarn_scale_error,
     yarn_scale_lowpass,
@@ -192,15 +194,18 @@ def test_compare_images_computes_them_with_a_yarn_scale():
     assert metrics.yarn_scale_error == yarn_scale_error(photo, render, usable, scale_px=8)
     assert metrics.histogram_distance == histogram_distance(photo, render, usable)
     assert metrics.spectrum_distance == spectrum_distance(photo, render, usable, scale_px=8)
+    direction = weave_direction(photo, usable, scale_px=8)
+    assert metrics.weave_direction_deg == direction  # the photograph's; both periods along it
     assert metrics.photo_period_px == weave_period(photo, usable, scale_px=8)
-    assert metrics.render_period_px == weave_period(render, usable, scale_px=8) == metrics.photo_period_px
+    render_period = weave_period(render, usable, scale_px=8, direction_deg=direction)
+    assert metrics.render_period_px == render_period == metrics.photo_period_px  # the same texture, shifted
     plain, _ = compare_images(photo, render, usable)
     assert plain.yarn_scale_px is None and plain.yarn_scale_error is None and plain.spectrum_distance is None
     assert plain.histogram_distance == metrics.histogram_distance
     # A black photograph has nothing to normalise by: the texture metrics are NaN (stored as missing).
     black, _ = compare_images(np.zeros_like(photo), render, usable, yarn_scale_px=8)
     assert all(math.isnan(v) for v in (black.yarn_scale_error, black.histogram_distance, black.spectrum_distance,
-                                       black.photo_period_px))  # fmt: skip
+                                       black.photo_period_px, black.weave_direction_deg))  # fmt: skip
 
 
 def noisy_render(truth: np.ndarray, sigma: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -404,3 +409,75 @@ def test_the_weave_period_keeps_through_a_renders_noise_and_is_missing_without_t
     assert math.isnan(weave_period(photo, usable, scale_px=1.05))  # a yarn of a pixel: no band above it
     with pytest.raises(MetricInputError, match="yarn scale"):
         weave_period(photo, usable, scale_px=0)
+
+
+def lattice(period: float, *, yarns: float, crossings: float, angle_deg: float = 0.0, offset=(0.0, 0.0), seed: int,
+            shape=(72, 96)) -> np.ndarray:  # fmt: skip
+    """A plain weave of `period` pixels turned by `angle_deg`: its yarns' contrast across them (`yarns`: a
+    line spectrum at 1 / period on both yarn axes) and its crossings' (`crossings`: a checkerboard of two yarns,
+    one on top where the other is below: lines on the diagonals, at 1 / (period sqrt 2)), offset by `offset`
+    pixels, with a little pixel noise."""
+    y, x = np.mgrid[0 : shape[0], 0 : shape[1]].astype(np.float64)
+    x, y = x - offset[1], y - offset[0]
+    a = math.radians(angle_deg)
+    u, v = x * math.cos(a) + y * math.sin(a), y * math.cos(a) - x * math.sin(a)
+    k = np.pi / period
+    lum = 1 + yarns * (np.cos(2 * k * u) + np.cos(2 * k * v)) / 2 + crossings * np.cos(k * u) * np.cos(k * v)
+    noise = 0.01 * np.random.default_rng(seed).random(shape)
+    return (0.1 * lum + noise)[..., None] * TINT
+
+
+def test_a_render_that_shades_the_crossings_shows_the_photographs_period_along_its_direction():
+    """The demo's case (23 Dec): its photographs peak across their yarns, the volume models' renders at their
+    crossings, on the diagonal. Over all directions the render's strongest ring is the crossings' (period
+    sqrt 2 times the yarns'), 41 % off; along the photograph's direction the render has its period."""
+    photo = lattice(8, yarns=0.5, crossings=0.1, seed=1)
+    render = lattice(8, yarns=0.15, crossings=0.6, offset=(3, 5), seed=2)  # its yarns elsewhere, as a render's are
+    usable = holed(photo)
+    ring = 1 / 72
+    over_all, _ = spectrum_peak(render, usable, low_frequency=1 / 16, local_maximum=True)
+    assert abs(1 / over_all - 1 / (8 * math.sqrt(2))) <= ring / 2 + 1e-12  # what the radial average calls it
+    direction = weave_direction(photo, usable, scale_px=8)
+    assert min(direction, 180 - direction) < 1e-9 or abs(direction - 90) < 1e-9  # across one of the yarn axes
+    assert weave_period(photo, usable, scale_px=8) == pytest.approx(8.0)
+    assert weave_period(render, usable, scale_px=8, direction_deg=direction) == pytest.approx(8.0)
+    # Its own strongest direction is a diagonal, and there the crossings' period.
+    assert weave_direction(render, usable, scale_px=8) == pytest.approx(45.0, abs=6) or \
+        weave_direction(render, usable, scale_px=8) == pytest.approx(135.0, abs=6)  # fmt: skip
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0, 90.0, 140.0])
+def test_the_weave_direction_is_across_the_yarns_however_the_sample_is_turned(angle):
+    """One yarn axis stronger than the other: the direction is across it, within the spectrum's sampling (an
+    FFT sample at the yarn frequency, 1 / 8, spans 7 degrees on a 72-pixel window), and the period along it
+    is the yarns' to within a ring."""
+    y, x = np.mgrid[0:72, 0:96].astype(np.float64)
+    a = math.radians(angle)
+    u = x * math.cos(a) + y * math.sin(a)
+    photo = (0.1 * (1 + 0.4 * np.cos(2 * np.pi * u / 8)) + 0.1 * lattice(8, yarns=0.1, crossings=0.0,
+                                                                       angle_deg=angle, seed=3)[..., 1])[..., None] * TINT  # fmt: skip
+    usable = everywhere(photo)
+    direction = weave_direction(photo, usable, scale_px=8)
+    assert min(abs(direction - angle), 180 - abs(direction - angle)) <= 4.0, direction
+    assert abs(1 / weave_period(photo, usable, scale_px=8) - 1 / 8) <= 1 / 144 + 1e-12
+    # The same weave turned 45 degrees against it has no peak at the yarns' period in the photograph's direction.
+    turned = 0.1 * (1 + 0.4 * np.cos(2 * np.pi * (x * math.cos(a + np.pi / 4) + y * math.sin(a + np.pi / 4)) / 8))
+    found = weave_period(turned[..., None] * TINT, usable, scale_px=8, direction_deg=direction)
+    assert not (math.isfinite(found) and abs(found / 8 - 1) <= 0.2), found
+
+
+def test_the_directional_spectrum_averages_the_periodogram_near_its_line():
+    """Along 0 degrees: the periodogram's samples within one FFT sample (1 / N) of the horizontal frequency axis,
+    by ring; a direction and its opposite are one (the spectrum of a real image is symmetric)."""
+    from compare.texture import directional_power_spectrum
+
+    photo = texture()
+    usable = everywhere(photo)
+    _, power = contrast_periodogram(photo, usable)
+    fy, fx = np.meshgrid(np.fft.fftfreq(72), np.fft.fftfreq(96), indexing="ij")
+    frequencies, along = directional_power_spectrum(photo, usable, direction_deg=0.0)
+    assert len(frequencies) == 37 and frequencies[-1] == pytest.approx(0.5)
+    near = (np.abs(fy) <= 1 / 72 + 1e-12) & (np.rint(np.abs(fx) * 72) == 10)
+    assert along[10] == pytest.approx(power[near].mean(), rel=1e-12)
+    np.testing.assert_allclose(directional_power_spectrum(photo, usable, direction_deg=180.0)[1], along, rtol=1e-12)
+    assert math.isnan(weave_direction(np.full((72, 96, 3), 0.2), usable, scale_px=8))

@@ -568,12 +568,14 @@ def test_the_viewer_gives_each_renders_weave_period_and_marks_one_off_the_photog
         db.execute("UPDATE comparisons SET photo_period_px = 7.5, render_period_px = 7.0 WHERE model = 'fiber'")
         db.execute("UPDATE comparisons SET photo_period_px = 7.5, render_period_px = 10.0 WHERE model = 'microflake'")
         db.execute("UPDATE comparisons SET photo_period_px = 7.5, render_period_px = NULL WHERE model = 'volume-bcsdf'")
+        db.execute("UPDATE comparisons SET weave_direction_deg = 90.0")
     html = TestClient(create_app(copy)).get(f"/s/{SESSION}/shot/{item['shot_id']}").text
-    assert "weave px</th>" in html and "(the photograph's: 7.5 px)" in html
+    assert "weave px</th>" in html and "(90° from the image's x axis; the photograph's period there: 7.5 px)" in html
     rows = dict(re.findall(r"<tr><td>([a-z-]+)</td>(.*?)</tr>", html, re.S))
     assert rows["fiber"].rstrip().endswith("<td>7</td>") and '<td class="off-period">10</td>' in rows["microflake"]
     (note,) = re.findall(r'<p class="note" id="period-note">(.*?)</p>', html, re.S)
-    assert note.startswith("microflake: the render's weave period is more than 20 % off the photograph's 7.5 px")
+    assert note.startswith("microflake: along the photograph's strongest direction (90°), the render's weave period"
+                           " is more than 20 % off the photograph's 7.5 px")  # fmt: skip
     assert "volume-bcsdf" not in note and "<td>–</td></tr>" in rows["volume-bcsdf"] + "</tr>"  # unknown: not marked
 
 

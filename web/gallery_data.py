@@ -272,6 +272,7 @@ def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
                        "period_px": c.render_period_px, "off_period": _off_period(c)},
         })  # fmt: skip
     image = workspace.images.get(row.image_id)
+    directions = [c.weave_direction_deg for c in by_model.values()]  # the photograph's: every model's the same
     return {
         "session": session, "shot_id": shot_id, "file": row.file, "material": row.material,
         "split": row.split, "width": row.width, "height": row.height,
@@ -279,6 +280,7 @@ def shot(workspace: Workspace, session: str, shot_id: int) -> dict:
         "metric_info": METRIC_INFO, "auto_ev": auto_exposure_ev(rgb_of(workspace.objects.get(photo))),
         "speckle_noise": SPECKLE_NOISE, "refinement": refinement(workspace, session),
         "photo_period_px": next((c.photo_period_px for c in by_model.values() if c.photo_period_px), None),
+        "weave_direction_deg": next((d for d in directions if d is not None), None),
         "period_tolerance": PERIOD_TOLERANCE,
         "exposure": {"iso": image.iso, "exposure_s": image.exposure_s, "f_number": image.f_number,
                      "scale": image.scale, "clipped_fraction": image.clipped_fraction},

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from catalog import ComparisonRecord, ShotRender, Workspace
+from compare.metrics import METRICS_VERSION
 from configuration.vocabulary import METRIC_NAMES
 from swatchlab.executors import DEFAULT_RETRIES, InProcess, JobFailed
 from swatchlab.jobs import CompareJob, run_compare_job
@@ -109,7 +110,7 @@ def _compare_locked(workspace: Workspace, session_name: str, settings: CompareSe
                           "yarn_scale_px": found.yarn_scale_px if found else None, **metrics,
                           "spectrum_noise_removed": found.spectrum_noise_removed if found else None,
                           **{name: _as_stored(getattr(found, name)) if found else None
-                             for name in ("photo_period_px", "render_period_px")}}  # fmt: skip
+                             for name in ("photo_period_px", "render_period_px", "weave_direction_deg")}}  # fmt: skip
         if error:
             results[index]["error"] = error
         if on_progress:
@@ -165,17 +166,15 @@ def comparison_record(item: ShotRender, result, *, calibration_id: int | None, a
         seconds=result.seconds, yarn_scale_px=metrics["yarn_scale_px"], yarn_scale_error=metrics["yarn_scale_error"],
         histogram_distance=metrics["histogram_distance"], spectrum_distance=metrics["spectrum_distance"],
         spectrum_noise_removed=metrics["spectrum_noise_removed"], photo_period_px=metrics["photo_period_px"],
-        render_period_px=metrics["render_period_px"],
+        render_period_px=metrics["render_period_px"], weave_direction_deg=metrics["weave_direction_deg"],
+        metrics_version=metrics["metrics_version"],
     )  # fmt: skip
 
 
 def _predates_metrics(found) -> bool:
-    """Whether a stored comparison was made before the metrics this code computes: before the yarn-scale
-    metrics (no scale), or before the weave periods (a spectrum distance, so a band to find a period in, but
-    neither period). It is then made again."""
-    if found.yarn_scale_px is None:
-        return True
-    return found.spectrum_distance is not None and found.photo_period_px is None and found.render_period_px is None
+    """Whether a stored comparison was computed by older definitions of the metrics than this code's
+    (`compare.metrics.METRICS_VERSION`; none recorded before catalogue schema 11). It is then made again."""
+    return (found.metrics_version or 0) < METRICS_VERSION
 
 
 def _as_stored(value):
