@@ -113,7 +113,7 @@ def test_a_fit_recovers_known_parameters_within_a_tenth_of_each_range():
     started = time.perf_counter()
     # 45 steps at 0.07, 4 of the 8 shots a step: every parameter within 0.057, in 158 CPU s where 35 steps of all 8
     # took 226 (within 0.055; measured side by side, 18 Dec). 35 steps of 4 left beta_R 0.141 off; 35 of 8 at
-    # 0.05 ended 0.084 off (beta_R), too close to the bound
+    # 0.05 ended 0.084 off (beta_R), too close to the bound; at 8 spp a step, beta_R ended 0.39 off (23 Dec)
     result = fit(targets, "cotton", START, FitSettings(iterations=45, learning_rate=0.07, spp=16, loss="pixel",
                                                        quality=SKETCH, targets_per_step=4))  # fmt: skip
     after = parameter_error(result.parameters, TRUTH)
@@ -170,13 +170,17 @@ def test_rescaled_parameters_converge_in_fewer_iterations_than_raw_ones():
              "gamma_tt_deg": 12.0}  # fmt: skip
     apparatus = [(60, 90, 60), (60, -90, 45), (60, 90, -40), (35, -90, -50)]
     targets = synthetic_targets(truth, "cotton", apparatus=apparatus, resolution=(20, 15), spp=512, quality=SKETCH)
-    sweeps = {"rescaled": (0.03, 0.1, 0.3), "raw": (0.03, 0.3, 3.0)}  # a decade apart; raw in value units
+    # A decade apart; raw in value units. Each sweep is a set (its best is the same in any order), run largest
+    # first: the largest converged first here (rescaled 0.3 in 6 steps, 0.1 in 13, 0.03 not in 30; measured 23
+    # Dec), so the fits after it stop once they are past it, and the test takes half the steps.
+    sweeps = {"rescaled": (0.3, 0.1, 0.03), "raw": (3.0, 0.3, 0.03)}
     best = {}
-    for kind, rates in sweeps.items():  # rescaled first: a raw fit that has not converged by then stops there
+    for kind, rates in sweeps.items():  # rescaled first: a fit that has not converged by the best so far stops there
         for rate in rates:
             settings = FitSettings(iterations=30, learning_rate=rate, parameterisation=kind, spp=8, loss="pixel",
                                    quality=SKETCH)
-            limit = best["rescaled"] if kind == "raw" and best["rescaled"] < 30 else None
+            so_far = min(best.values(), default=1000)
+            limit = so_far if so_far < 30 else None
             steps = first_converged_step(targets, settings, truth, tolerance=0.15, limit=limit)
             print(f"{kind:8s} lr {rate:<5g}: converged after "
                   f"{steps if steps < 1000 else f'more than {limit}' if limit is not None else 'never'} steps")

@@ -27,7 +27,7 @@ def test_the_noise_reached_is_the_target_measured_against_a_reference(model):
     result = run(spp=16, target_noise=TARGET, seed=3)
     assert result.noise <= TARGET
     assert 16 < result.spp < 4096  # it took more rounds than the first, and stopped before the cap
-    reference = run(spp=4096, seed=99)
+    reference = run(spp=2048, seed=99)
     first, second = (half[region].astype(np.float64) for half in reference.halves)
     expected = 0.5 * (first + second)
     reference_variance = np.mean((first - second) ** 2) / 4  # the reference's own noise, taken out
