@@ -254,10 +254,11 @@ def _ingest_stage(session, workspace: Workspace, settings: IngestSettings, as_js
 
 def _render_stage(workspace: Workspace, session: str, model: str, settings: RenderSettings, run_on: RunOn,
                   as_json: bool, *, resolution: tuple[int, int] | None = None, max_width: int | None = None,
-                  output: Path | None = None):  # fmt: skip
+                  output: Path | None = None, only_noisier_than: float | None = None):  # fmt: skip
     """(exit status, the JSON report or None): `model` ("all": every one) renders the session as `settings`
     says (at the photographs' size, or a quick look's: `resolution`, `max_width`), on the executor `run_on`
-    asks for; with `output`, writes each render there as SHOT_MODEL.exr; prints the table unless `as_json`."""
+    asks for; with `output`, writes each render there as SHOT_MODEL.exr; with `only_noisier_than`, renders only
+    the shots whose newest render is noisier (`render_session`); prints the table unless `as_json`."""
     from render_backend.models.registry import MODELS
 
     models = list(MODELS) if model == "all" else [model]
@@ -284,7 +285,8 @@ def _render_stage(workspace: Workspace, session: str, model: str, settings: Rend
             for one in models:
                 outcomes += render_session(workspace, session, model=one, settings=settings, executor=executor,
                                            retries=run_on.retries, on_progress=lambda outcome: bar.update(1),
-                                           on_skip=skip, resolution=resolution, max_width=max_width)  # fmt: skip
+                                           on_skip=skip, resolution=resolution, max_width=max_width,
+                                           only_noisier_than=only_noisier_than)  # fmt: skip
     except (RenderJobError, RenderSetupError) as error:
         print(f"render: {error}", file=sys.stderr)
         return EXIT_SOME_FAILED, None
@@ -475,7 +477,13 @@ def _render_settings(args) -> RenderSettings:
 def _refinement_settings(args):
     from swatchlab.refinement import RefinementSettings
 
-    return RefinementSettings(target_noise=args.refine_noise, max_seconds=args.refine_seconds)
+    second = getattr(args, "refine_second_pass", None)  # 0: none
+    try:
+        return RefinementSettings(target_noise=args.refine_noise, max_seconds=args.refine_seconds,
+                                  second_pass_seconds=second or None)  # fmt: skip
+    except ValueError as error:
+        raise ValueError(f"{error}: give --refine-second-pass a longer cap than --refine-seconds, or 0 for no"
+                         " second pass") from None  # fmt: skip
 
 
 def _fit_settings(args) -> FitSettings:
@@ -553,7 +561,7 @@ def cmd_ingest(args) -> int:
 def cmd_render(args) -> int:
     return _one_stage(args, "render", _render_settings, lambda workspace, settings: _render_stage(
         workspace, args.session, args.model, settings, _run_on(args), args.json, resolution=args.resolution,
-        max_width=args.max_width, output=args.output))  # fmt: skip
+        max_width=args.max_width, output=args.output, only_noisier_than=args.only_noisier_than))  # fmt: skip
 
 
 def cmd_fit(args) -> int:
@@ -657,6 +665,7 @@ def cmd_demo(args) -> int:
     with _open_workspace(args, create=True) as workspace:
         try:
             demo = DemoSettings.from_args(args)
+            _refinement_settings(args)  # refused now, not after the pipeline's minutes
         except ValueError as error:
             print(f"demo: {error}; nothing was done", file=sys.stderr)
             return EXIT_SOME_FAILED
@@ -721,10 +730,13 @@ def _serve_and_refine(root: Path, session: str, args) -> int:
                              jobs=args.jobs, scheduler=args.scheduler)  # fmt: skip
     refinement = BackgroundRefinement(root, session, steps, settings)
 
+    again = (f"; then those still above it again, at most {settings.second_pass_seconds:g} s a render"
+             if settings.second_pass_seconds else "")  # fmt: skip
+
     def begin() -> None:
         print(f"[refine] the renders above are speckle at 1:1; rendering every model's again until its noise is"
               f" at most {settings.target_noise:g} of the mean per value (at most {settings.max_seconds:g} s a"
-              f" render), model by model: reload the gallery as each finishes (--no-refine: not at all;"
+              f" render{again}), model by model: reload the gallery as each finishes (--no-refine: not at all;"
               f" log: {refinement.log_folder / 'refinement.log'})", flush=True)  # fmt: skip
         refinement.start()
 
@@ -803,6 +815,16 @@ def _nonnegative_int(text: str) -> int:
     value = _whole_number(text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text}") from None
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text}")
     return value
 
 
@@ -961,6 +983,9 @@ def _add_demo(commands, common: list) -> None:
                            f" value is at most NOISE (default {refine.target_noise:g}), then compare them")  # fmt: skip
     demo.add_argument("--refine-seconds", type=_positive_float, default=refine.max_seconds, metavar="S",
                       help=f"the refinement's cap on one render's time (default {refine.max_seconds:g} s)")
+    demo.add_argument("--refine-second-pass", type=_non_negative_float, default=refine.second_pass_seconds,
+                      metavar="S", help="then render again, at this cap a render, the shots the first pass left"
+                      f" above the target noise (default {refine.second_pass_seconds:g} s; 0: no second pass)")  # fmt: skip
     demo.add_argument("--host", default="127.0.0.1",
                       help="the gallery's address (default 127.0.0.1: this machine only)")  # fmt: skip
     demo.add_argument("--port", type=_port, default=8000, help="the gallery's port (default 8000)")
@@ -1008,6 +1033,10 @@ def _add_render(commands, common: list) -> None:
     render.add_argument("-o", "--output", type=Path, default=None, metavar="DIR",
                         help="also write each render to DIR/SHOT_MODEL.exr (shot, model, quality, spp, seed and"
                         " parameters in its header)")  # fmt: skip
+    render.add_argument("--only-noisier-than", type=_positive_float, default=None, metavar="NOISE",
+                        help="render only the shots whose newest render (this model, size and parameters) has a"
+                        " noise per value above NOISE; the others stay as they are (a second, longer"
+                        " --target-noise pass over the renders its time cap left above the target)")  # fmt: skip
     render.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     render.set_defaults(handler=cmd_render)
 

@@ -4,8 +4,10 @@ At the demo's 16 spp the renders are speckle at 1:1: more Monte Carlo noise than
 5 minutes the demo has do not hold the thousands of samples a back-lit render needs, but the gallery is open
 from then on. So, once it is, every model's shots are rendered again with a target noise (`swatchlab render
 --target-noise`: rounds of samples until the noise per value is at most the target, or a render's time cap),
-and compared, model by model. The gallery shows each shot's newest comparison, so it shows the quieter renders
-and their metrics as each model finishes; its pages say what is refining (`catalog.refinement_status`).
+and compared, model by model. Then a second pass, at a longer time cap, renders again only those its first
+left above the target (`render --only-noisier-than`: the back-lit shots, mostly), and compares them. The
+gallery shows each shot's newest comparison, so it shows the quieter renders and their metrics as each model
+finishes; its pages say what is refining (`catalog.refinement_status`).
 
 The work runs as the `swatchlab render` and `swatchlab compare` commands in child processes, one after
 another: they take the workspace's stage locks as any other command does, Ctrl+C in the terminal stops them
@@ -34,43 +36,63 @@ INTERRUPTED = (130, -signal.SIGINT)  # a step's exit status when SIGINT stopped 
 
 @dataclass(frozen=True)
 class RefinementSettings:
-    """The target noise (relative RMS per value of the sample region, as `render --target-noise` takes it) and
-    each render's time cap (`render --max-seconds`). Noise 0.2 shows cotton's weave at 1:1; a cotton fiber
-    render front-lit reaches it in about 300 spp (measured 23 Dec)."""
+    """The target noise (relative RMS per value of the sample region, as `render --target-noise` takes it),
+    each render's time cap in the first pass (`render --max-seconds`), and in the second, over the renders the
+    first left above the target (None: no second pass). Noise 0.2 shows cotton's weave at 1:1; a cotton fiber
+    render front-lit reaches it in about 300 spp (measured 23 Dec). A 120 s cap took the fiber model's grazing
+    back-lit renders from 0.74-1.21 to 0.39-0.61 (measured 23 Dec; README, "The demo")."""
 
     target_noise: float = 0.2
     max_seconds: float = 30.0
+    second_pass_seconds: float | None = 120.0
 
     def __post_init__(self) -> None:
-        for name in ("target_noise", "max_seconds"):
+        for name in ("target_noise", "max_seconds", "second_pass_seconds"):
             value = getattr(self, name)
+            if value is None and name == "second_pass_seconds":
+                continue
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"refinement {name.replace('_', ' ')} {value}: expected a number > 0")
+        if self.second_pass_seconds is not None and self.second_pass_seconds <= self.max_seconds:
+            raise ValueError(f"refinement second pass {self.second_pass_seconds:g} s: expected a longer cap than"
+                             f" the first pass's {self.max_seconds:g} s (or none)")  # fmt: skip
 
 
 @dataclass(frozen=True)
 class Step:
-    """One child command of the refinement: `model`'s renders (`kind` "render") or the comparison after them."""
+    """One child command of the refinement: `model`'s renders (`kind` "render") or the comparison after them;
+    `label` names it in the status and on the console (the model, or "fiber again" in the second pass)."""
 
     model: str
     kind: str  # render | compare
     argv: tuple[str, ...]
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.label:
+            object.__setattr__(self, "label", self.model)
 
 
 def refinement_steps(root: Path, session: str, models: tuple[str, ...], settings: RefinementSettings, *,
                      quality: str, spp: int | None, seed: int, jobs: str,
                      scheduler: str | None = None) -> list[Step]:  # fmt: skip
-    """Each model's render to the target noise, then a comparison, in the models' order. The render starts
-    at the demo's own spp and seed (`quality`, `spp`), so its first round is the demo's render."""
+    """Each model's render to the target noise, then a comparison, in the models' order; then, with a second
+    pass, the same for the renders still above the target, at its longer cap. A render starts at the demo's own
+    spp and seed (`quality`, `spp`), so its first round is the demo's render."""
     base = (sys.executable, "-m", "swatchlab")
     where = ("--workspace", str(root), "--jobs", str(jobs)) + (("--scheduler", scheduler) if scheduler else ())
+    first = ("--spp", str(spp)) if spp else ()
+    passes = [(settings.max_seconds, (), "")]
+    if settings.second_pass_seconds is not None:
+        passes.append((settings.second_pass_seconds, ("--only-noisier-than", f"{settings.target_noise:g}"), " again"))
     steps = []
-    for model in models:
-        render = ("render", session, "--model", model, "--quality", quality, "--seed", str(seed), "--target-noise",
-                  f"{settings.target_noise:g}", "--max-seconds", f"{settings.max_seconds:g}")  # fmt: skip
-        first = ("--spp", str(spp)) if spp else ()
-        steps.append(Step(model, "render", (*base, *render, *first, *where, "--json")))
-        steps.append(Step(model, "compare", (*base, "compare", session, *where)))
+    for seconds, only, suffix in passes:
+        for model in models:
+            render = ("render", session, "--model", model, "--quality", quality, "--seed", str(seed),
+                      "--target-noise", f"{settings.target_noise:g}", "--max-seconds", f"{seconds:g}", *only)  # fmt: skip
+            label = model + suffix
+            steps.append(Step(model, "render", (*base, *render, *first, *where, "--json"), label))
+            steps.append(Step(model, "compare", (*base, "compare", session, *where), label))
     return steps
 
 
@@ -99,9 +121,10 @@ class BackgroundRefinement:
         self._lock = threading.Lock()  # a child starts, or the refinement stops: never both at once
         self._status_lock = threading.Lock()  # the thread and `stop` both write the status
         self._thread = threading.Thread(target=self._run, name="refinement", daemon=True)
-        models = list(dict.fromkeys(step.model for step in steps))
+        models = list(dict.fromkeys(step.label for step in steps))
         self.status = {"session": session, "state": "new", "target_noise": settings.target_noise,
-                       "max_seconds": settings.max_seconds, "models": models, "done": [], "current": None,
+                       "max_seconds": settings.max_seconds, "second_pass_seconds": settings.second_pass_seconds,
+                       "models": models, "done": [], "current": None,
                        "summary": {}, "started": time.time(), "log": str(self.log_folder / "refinement.log"),
                        "pid": os.getpid()}  # fmt: skip
 
@@ -153,33 +176,34 @@ class BackgroundRefinement:
             for step in self.steps:
                 if self._stopping.is_set():
                     break
-                self._write(current=step.model, step=step.kind)
+                self._write(current=step.label, step=step.kind)
                 started = time.perf_counter()
-                report = self.log_folder / f"refinement-{step.model}.json"
+                report = self.log_folder / f"refinement-{step.label.replace(' ', '-')}.json"
                 code = self._run_child(step, log, report if step.kind == "render" else None)
                 seconds = time.perf_counter() - started
                 if self._stopping.is_set() or code in INTERRUPTED:  # Ctrl+C reaches the child with the server
                     self._stopping.set()
                     break
                 if code != 0:
-                    self._say(f"{step.model} {step.kind} failed (exit {code}); the gallery keeps what it had."
+                    self._say(f"{step.label} {step.kind} failed (exit {code}); the gallery keeps what it had."
                               f" See {log.name}")  # fmt: skip
-                    self._write(state="failed", current=None, failed=f"{step.model} {step.kind} (exit {code})")
+                    self._write(state="failed", current=None, failed=f"{step.label} {step.kind} (exit {code})")
                     return
                 if step.kind == "render":
                     summary = _summary_of(report)
                     summary["seconds"] = round(seconds, 1)
-                    self._write(summary={**self.status["summary"], step.model: summary})
-                    self._say(f"{step.model}: {_describe(summary, seconds)}; comparing")
+                    self._write(summary={**self.status["summary"], step.label: summary})
+                    self._say(f"{step.label}: {_describe(summary, seconds)}; comparing")
                 else:
-                    self._write(done=[*self.status["done"], step.model])
-                    self._say(f"{step.model}: compared; reload the gallery to see its quieter renders")
+                    self._write(done=[*self.status["done"], step.label])
+                    self._say(f"{step.label}: compared; reload the gallery to see its quieter renders")
         if self._stopping.is_set():
             self._write(state="stopped", current=None)
         else:
             self._write(state="finished", current=None)
+            cap = self.settings.second_pass_seconds or self.settings.max_seconds
             self._say(f"done: every model's renders at noise <= {self.settings.target_noise:g} where "
-                      f"{self.settings.max_seconds:g} s a render allowed it")  # fmt: skip
+                      f"{cap:g} s a render allowed it")  # fmt: skip
 
     def _run_child(self, step: Step, log, report: Path | None) -> int:
         """Run one step's command; its stdout into `report` (a render's JSON) or the log, its stderr into the log."""

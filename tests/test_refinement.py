@@ -17,10 +17,11 @@ from swatchlab.refinement import BackgroundRefinement, RefinementSettings, Step,
 
 
 def test_each_model_is_rendered_to_the_target_noise_then_compared_in_the_models_order(tmp_path):
-    steps = refinement_steps(tmp_path, "demo", ("fiber", "microflake"), RefinementSettings(0.2, 30), quality="preview",
-                             spp=None, seed=3, jobs="auto")  # fmt: skip
+    steps = refinement_steps(tmp_path, "demo", ("fiber", "microflake"), RefinementSettings(0.2, 30, None),
+                             quality="preview", spp=None, seed=3, jobs="auto")  # fmt: skip
     assert [(s.model, s.kind) for s in steps] == [("fiber", "render"), ("fiber", "compare"),
                                                   ("microflake", "render"), ("microflake", "compare")]  # fmt: skip
+    assert [s.label for s in steps] == ["fiber", "fiber", "microflake", "microflake"]
     render = steps[0].argv
     assert render[:3] == (sys.executable, "-m", "swatchlab") and render[3:7] == ("render", "demo", "--model", "fiber")
     assert render[-1] == "--json"
@@ -33,7 +34,26 @@ def test_each_model_is_rendered_to_the_target_noise_then_compared_in_the_models_
     assert " --spp 8 " in " ".join(with_spp.argv) + " " and "--scheduler tcp://h:8786" in " ".join(with_spp.argv)
 
 
-@pytest.mark.parametrize("field, value", [("target_noise", 0.0), ("max_seconds", -1.0), ("target_noise", float("nan"))])
+def test_a_second_pass_renders_again_at_its_longer_cap_only_what_the_first_left_above_the_target(tmp_path):
+    """After every model's first pass, each model's renders again at the second pass's cap, only those still
+    above the target (`render --only-noisier-than`), each compared; labelled "M again" in the status."""
+    steps = refinement_steps(tmp_path, "demo", ("fiber", "microflake"), RefinementSettings(0.2, 30, 120),
+                             quality="preview", spp=16, seed=0, jobs="1")  # fmt: skip
+    assert [(s.label, s.kind) for s in steps] == [
+        ("fiber", "render"), ("fiber", "compare"), ("microflake", "render"), ("microflake", "compare"),
+        ("fiber again", "render"), ("fiber again", "compare"), ("microflake again", "render"),
+        ("microflake again", "compare")]  # fmt: skip
+    first, again = " ".join(steps[0].argv), " ".join(steps[4].argv)
+    assert "--max-seconds 30 " in first and "--only-noisier-than" not in first
+    assert "--max-seconds 120 --only-noisier-than 0.2 " in again and "--model fiber " in again
+    assert "--target-noise 0.2 " in again and "--spp 16 " in again and steps[5].argv[3:5] == ("compare", "demo")
+    assert RefinementSettings().second_pass_seconds == 120
+    with pytest.raises(ValueError, match="second pass 30 s: expected a longer cap than the first pass's 30 s"):
+        RefinementSettings(0.2, 30, 30)
+
+
+@pytest.mark.parametrize("field, value", [("target_noise", 0.0), ("max_seconds", -1.0), ("target_noise", float("nan")),
+                                          ("second_pass_seconds", 0.0)])  # fmt: skip
 def test_refinement_settings_refuse_what_no_render_could_do(field, value):
     with pytest.raises(ValueError, match=f"refinement {field.replace('_', ' ')}"):
         RefinementSettings(**{field: value})
@@ -133,22 +153,41 @@ def test_the_demo_starts_its_refinement_once_the_gallery_listens_and_stops_it_wi
     args = cli.build_parser().parse_args(["demo", "--model", "fiber", "--refine-noise", "0.3", "--refine-seconds", "5"])
     assert cli._serve_and_refine(tmp_path, "demo", args) == 0
     made, listening, start, stop = happened
-    assert made[1] == [("fiber", "render"), ("fiber", "compare")] and made[2] == RefinementSettings(0.3, 5.0)
+    assert made[1] == [("fiber", "render"), ("fiber", "compare")] * 2 and made[2] == RefinementSettings(0.3, 5.0, 120)
     assert (listening, start, stop) == ("listening", "start", "stop")
+    happened.clear()  # --refine-second-pass 0: none
+    no_second = ["demo", "--model", "fiber", "--refine-noise", "0.3", "--refine-seconds", "5", "--refine-second-pass", "0"]
+    assert cli._serve_and_refine(tmp_path, "demo", cli.build_parser().parse_args(no_second)) == 0
+    assert happened[0][1] == [("fiber", "render"), ("fiber", "compare")] and happened[0][2].second_pass_seconds is None
+
     for quiet in (["--no-refine"], ["--target-noise", "0.1"]):  # asked not to; the renders already aim lower
         happened.clear()
         assert cli._serve_and_refine(tmp_path, "demo", cli.build_parser().parse_args(["demo", *quiet])) == 0
         assert happened == ["listening"]
 
 
+def test_the_demo_refuses_a_second_pass_no_longer_than_the_first_before_it_does_anything(tmp_path):
+    from conftest import run_cli
+
+    result = run_cli("demo", "--workspace", str(tmp_path / "ws"), "--refine-seconds", "200", "--no-serve")
+    assert result.returncode != 0 and "nothing was done" in result.stderr
+    assert "second pass 120 s: expected a longer cap than the first pass's 200 s" in result.stderr
+    assert "--refine-second-pass" in result.stderr and not (tmp_path / "ws" / "demo").exists()
+
+
 @pytest.mark.slow
 def test_a_refinement_renders_the_sessions_shots_quieter_and_the_gallery_shows_them(gallery_workspace, tmp_path):  # noqa: F811
     """The real commands on a small session: the fiber model's renders rendered again to a target noise and
-    compared; the gallery's newest comparisons are then of those renders, the other models' of no refined render."""
+    compared, then, at the second pass's longer cap, only those the first pass's cap left above the target;
+    the gallery's newest comparisons are then of those renders, the other models' of no refined render."""
+    import json
+
     copy = tmp_path / "workspace"
     shutil.copytree(gallery_workspace, copy)
     before = {(c.shot_id, c.model): c for c in Workspace(copy).comparisons.of_session(SESSION)}
-    settings = RefinementSettings(target_noise=0.5, max_seconds=20)
+    # A first pass capped at its first round (4 spp: noise 0.56-2.1 here, two of the five under 0.8), so that
+    # some renders stay above the target
+    settings = RefinementSettings(target_noise=0.8, max_seconds=0.5, second_pass_seconds=20)
     steps = refinement_steps(copy, SESSION, ("fiber",), settings, quality="preview", spp=4, seed=0, jobs="1")
     with open(tmp_path / "said.txt", "w") as said:
         refinement = BackgroundRefinement(copy, SESSION, steps, settings, out=said)
@@ -157,13 +196,20 @@ def test_a_refinement_renders_the_sessions_shots_quieter_and_the_gallery_shows_t
     status = read_status(copy, SESSION)
     said, log = (tmp_path / "said.txt").read_text(), (copy / "logs" / "refinement.log").read_text()
     assert status["state"] == "finished", said + log
-    assert status["summary"]["fiber"]["renders"] == len(SHOTS)
+    assert status["done"] == ["fiber", "fiber again"] and status["second_pass_seconds"] == 20
+    assert status["summary"]["fiber"]["renders"] == status["summary"]["fiber again"]["renders"] == len(SHOTS)
+    first, again = (json.loads((copy / "logs" / f"refinement-{name}.json").read_text())["renders"]
+                    for name in ("fiber", "fiber-again"))  # fmt: skip
+    above = {r["file"] for r in first if r["noise"] > 0.8}
+    assert 0 < len(above) < len(SHOTS), "the test needs renders on both sides of the target after the first pass"
+    assert {r["file"] for r in again if r["status"] == "rendered"} == above  # only those, at the longer cap
+    assert {r["file"] for r in again if r["status"] == "unchanged"} == {r["file"] for r in first} - above
     workspace = Workspace(copy)
     after = {(c.shot_id, c.model): c for c in workspace.comparisons.of_session(SESSION)}
     for (shot_id, model), comparison in after.items():
         render = workspace.renders.get(comparison.render_id)
         if model == "fiber":
-            assert render.target_noise == 0.5 and (render.noise <= 0.5 or render.seconds >= 20), render
+            assert render.target_noise == 0.8 and (render.noise <= 0.8 or render.seconds >= 20), render
             assert comparison.id != before[(shot_id, model)].id
         else:
             assert render.target_noise is None

@@ -603,6 +603,17 @@ def test_every_page_of_the_session_says_what_the_background_refinement_has_done(
     write_status(copy, SESSION, {**status, "state": "finished", "done": list(MODEL_NAMES), "current": None})
     (line,) = re.findall(r'<p class="note refinement finished" id="refinement">(.*?)</p>', client.get(pages[2]).text, re.S)
     assert line.strip().startswith("Refined: fiber, volume-bcsdf, microflake rendered again")
+    # With a second pass: said while running, its models "again" in the queue, each model once when finished.
+    again = [f"{m} again" for m in MODEL_NAMES]
+    second = {**status, "second_pass_seconds": 120, "models": [*MODEL_NAMES, *again], "done": [*MODEL_NAMES],
+              "current": "fiber again"}  # fmt: skip
+    write_status(copy, SESSION, second)
+    (line,) = re.findall(r'<p class="note refinement running" id="refinement">(.*?)</p>', client.get(pages[0]).text, re.S)
+    assert '(at most 30 s a render; then, "again", those still above it at most 120 s a render)' in line
+    assert "At work: fiber again (rendering)." in line and "Then: volume-bcsdf again, microflake again." in line
+    write_status(copy, SESSION, {**second, "state": "finished", "done": [*MODEL_NAMES, *again], "current": None})
+    (line,) = re.findall(r'<p class="note refinement finished" id="refinement">(.*?)</p>', client.get(pages[2]).text, re.S)
+    assert line.strip().startswith("Refined: fiber, volume-bcsdf, microflake rendered again") and "120 s for" in line
     write_status(copy, SESSION, {**status, "state": "stopped", "current": None})
     (line,) = re.findall(r'<p class="note refinement stopped" id="refinement">(.*?)</p>', client.get(pages[0]).text, re.S)
     assert "stopped after fiber" in line and f"swatchlab render {SESSION} --model M --target-noise 0.2" in line

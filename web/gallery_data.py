@@ -106,7 +106,8 @@ def refinement(workspace: Workspace, session: str) -> dict | None:
     done = [m for m in status.get("done", []) if isinstance(m, str)]
     pending = [m for m in status.get("models", []) if isinstance(m, str) and m not in done]
     return {"state": status["state"], "target_noise": status.get("target_noise"),
-            "max_seconds": status.get("max_seconds"), "done": done, "pending": pending,
+            "max_seconds": status.get("max_seconds"), "second_pass_seconds": status.get("second_pass_seconds"),
+            "done": done, "pending": pending, "refined": list(dict.fromkeys(m.removesuffix(" again") for m in done)),
             "current": status.get("current"), "step": status.get("step"), "failed": status.get("failed")}  # fmt: skip
 
 

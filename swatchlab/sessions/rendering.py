@@ -82,25 +82,30 @@ def render_session(
     on_skip: Callable[[str, str], None] | None = None,
     resolution: tuple[int, int] | None = None,
     max_width: int | None = None,
+    only_noisier_than: float | None = None,
 ) -> list[RenderOutcome]:
     """Render the newest image of every sample shot of `session_name` with `model`, as `settings` says, on
     `executor` (in this process when None); returns one outcome per shot: rendered, reused (another shot's
     identical job), unchanged (this shot's result is already catalogued) or failed (after `retries` more
     attempts; the message says why). A shot the model cannot render (a scanned material for the fiber
     model) is skipped: `on_skip(file, why)`. Each shot renders at its photograph's size, or a quick look's
-    (`resolution` or `max_width`: `render_size`). Only this process writes the catalogue, each render as it
+    (`resolution` or `max_width`: `render_size`). With `only_noisier_than`, a shot whose newest render at this
+    size with these parameters has a noise per value at most that is not rendered again: it stays as it is,
+    `unchanged` (a second, longer pass of a target-noise render over the shots still above it). Only this
+    process writes the catalogue, each render as it
     arrives. The jobs run through one `RenderRunner` of this call's: its scene cache serves them in this
     process, and each worker process of a pool or cluster holds its own copy (`swatchlab.executors`). A
     second render of the session meanwhile waits for this one (the workspace's stage lock, one line on
     stderr), then finds its renders `unchanged`."""
     with workspace.stage_lock(session_name, "render"):
         return _render_locked(workspace, session_name, model, settings, executor, retries, on_progress, on_skip,
-                              resolution=resolution, max_width=max_width)  # fmt: skip
+                              resolution=resolution, max_width=max_width,
+                              only_noisier_than=only_noisier_than)  # fmt: skip
 
 
 def _render_locked(workspace: Workspace, session_name: str, model: str, settings: RenderSettings, executor,
                    retries: int, on_progress, on_skip, *, resolution: tuple[int, int] | None,
-                   max_width: int | None) -> list[RenderOutcome]:  # fmt: skip
+                   max_width: int | None, only_noisier_than: float | None = None) -> list[RenderOutcome]:  # fmt: skip
     """`render_session`'s work, under the session's render lock: planned from what the catalogue holds now."""
     manifest = workspace.images.newest_manifest(session_name)
     if manifest is None:
@@ -123,13 +128,15 @@ def _render_locked(workspace: Workspace, session_name: str, model: str, settings
             on_progress(outcome)
 
     to_run: dict[str, list[int]] = {}  # job key -> indices into `planned` (identical jobs render once)
-    for index, (row, fit_id, _, key) in enumerate(planned):
+    for index, (row, fit_id, job, key) in enumerate(planned):
         existing = workspace.renders.for_job(key)
         newest = workspace.renders.newest(row.image_id, model, sizes[row.file])
         # unchanged: this image's newest render at this size is this job's (identical jobs of other shots share
         # the key, so the newest row of the key may be another shot's)
         if existing is not None and newest is not None and newest.job_key == key:
             finish(_outcome(workspace, row, existing, "unchanged"))
+        elif only_noisier_than is not None and _quiet_enough(newest, job, only_noisier_than):
+            finish(_outcome(workspace, row, newest, "unchanged"))
         elif existing is not None:
             record = existing.as_record(shot_id=row.shot_id, image_id=row.image_id, fit_id=fit_id)
             render_id = workspace.renders.add(record)
@@ -145,6 +152,13 @@ def _render_locked(workspace: Workspace, session_name: str, model: str, settings
             executor.close()
     order = {row.file: i for i, row in enumerate(shots)}
     return sorted(outcomes, key=lambda o: order[o.file])
+
+
+def _quiet_enough(newest: StoredRender | None, job: RenderJob, noise: float) -> bool:
+    """Whether a shot's newest render is of `job`'s parameters and at most `noise` (`only_noisier_than`)."""
+    if newest is None or newest.noise > noise:
+        return False
+    return parameters_as_lists(newest.parameters) == parameters_as_lists(job.parameters)
 
 
 def render_size(row: ShotImage, *, resolution: tuple[int, int] | None = None,
