@@ -138,8 +138,10 @@ def test_comparisons_made_before_the_yarn_scale_metrics_are_made_again_and_the_t
     workspace = compared[0]
     db = sqlite3.connect(workspace / "catalog.sqlite")
     with db:
+        # as a comparison stored before them (before schema 8) reads
         db.execute("UPDATE comparisons SET yarn_scale_px = NULL, yarn_scale_error = NULL, histogram_distance = NULL,"
-                   " spectrum_distance = NULL, spectrum_noise_removed = NULL WHERE aligned = 0")  # fmt: skip
+                   " spectrum_distance = NULL, spectrum_noise_removed = NULL, metrics_version = NULL"
+                   " WHERE aligned = 0")  # fmt: skip
     again = cli(workspace, "compare", "test-session", "--json")
     assert again.returncode == 0, again.stderr
     comparisons = json.loads(again.stdout)["comparisons"]

@@ -376,7 +376,11 @@ def test_every_metric_of_the_vocabulary_is_shown_labelled_and_sortable(client):
         assert f'<option value="{name}"' in client.get(f"/s/demo/m/cotton?sort={name}").text
         items = client.get(f"/api/s/demo/m/cotton?sort={name}&model=fiber").json()["items"]
         values = [item["metrics"]["fiber"][name] for item in items]
-        assert None not in values and values == sorted(values)
+        # Missing values last: the spectrum distance is missing where a render's noise drowns every band, as a
+        # firefly of the suite's 16 spp renders did once (cotton_02's fiber render at noise 10.8 per value, 24 Dec)
+        known = [value for value in values if value is not None]
+        assert len(known) >= len(values) - 2 and values == known + [None] * (len(values) - len(known))
+        assert known == sorted(known)
     # A cotton yarn is 7.3 pixels in the suite's half-size demo (the macro framing resolves the weave): every new
     # metric is there.
     panes = client.get(f"/api/s/demo/shot/{shot_id}").json()["panes"]
