@@ -39,8 +39,9 @@ class RefinementSettings:
     """The target noise (relative RMS per value of the sample region, as `render --target-noise` takes it),
     each render's time cap in the first pass (`render --max-seconds`), and in the second, over the renders the
     first left above the target (None: no second pass). Noise 0.2 shows cotton's weave at 1:1; a cotton fiber
-    render front-lit reaches it in about 300 spp (measured 23 Dec). A 120 s cap took the fiber model's grazing
-    back-lit renders from 0.74-1.21 to 0.39-0.61 (measured 23 Dec; README, "The demo")."""
+    render front-lit reaches it in about 300 spp (measured 23 Dec). On the demo the second pass at 120 s took the
+    back-lit renders at or under 0.21 from 3, 6 and 3 of 12 to 8, 9 and 8 (fiber, Volume/BCSDF, microflake), in
+    27 min 41 s for the three (measured 24 Dec; README, "The demo")."""
 
     target_noise: float = 0.2
     max_seconds: float = 30.0

@@ -162,11 +162,15 @@ def test_a_comparison_is_made_again_when_it_predates_the_metrics_this_code_compu
 
     workspace = compared[0]
     db = sqlite3.connect(workspace / "catalog.sqlite")
-    assert {row[0] for row in db.execute("SELECT metrics_version FROM comparisons")} == {METRICS_VERSION}
+    # Each render's newest unaligned comparison (the earlier tests made some again: the older rows stay, history)
+    newest = "SELECT MAX(id) FROM comparisons WHERE aligned = 0 GROUP BY render_id"
+    versions = {row[0] for row in db.execute(f"SELECT metrics_version FROM comparisons WHERE id IN ({newest})")}
+    assert versions == {METRICS_VERSION}
     with db:
-        db.execute("UPDATE comparisons SET metrics_version = NULL, weave_direction_deg = NULL"
-                   " WHERE aligned = 0 AND shot_id = (SELECT MIN(shot_id) FROM comparisons)")  # fmt: skip
-        older = db.execute("SELECT COUNT(*) FROM comparisons WHERE metrics_version IS NULL").fetchone()[0]
+        db.execute(f"UPDATE comparisons SET metrics_version = NULL, weave_direction_deg = NULL WHERE id IN ({newest})"
+                   " AND shot_id = (SELECT MIN(shot_id) FROM comparisons)")  # fmt: skip
+        older = db.execute(f"SELECT COUNT(*) FROM comparisons WHERE id IN ({newest}) AND metrics_version IS NULL"
+                           ).fetchone()[0]  # fmt: skip
     assert older > 0
     again = cli(workspace, "compare", "test-session", "--json")
     assert again.returncode == 0, again.stderr
