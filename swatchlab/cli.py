@@ -477,10 +477,9 @@ def _render_settings(args) -> RenderSettings:
 def _refinement_settings(args):
     from swatchlab.refinement import RefinementSettings
 
-    second = getattr(args, "refine_second_pass", None)  # 0: none
-    try:
+    try:  # --refine-second-pass 0: no second pass
         return RefinementSettings(target_noise=args.refine_noise, max_seconds=args.refine_seconds,
-                                  second_pass_seconds=second or None)  # fmt: skip
+                                  second_pass_seconds=args.refine_second_pass or None)  # fmt: skip
     except ValueError as error:
         raise ValueError(f"{error}: give --refine-second-pass a longer cap than --refine-seconds, or 0 for no"
                          " second pass") from None  # fmt: skip
@@ -818,7 +817,7 @@ def _nonnegative_int(text: str) -> int:
     return value
 
 
-def _non_negative_float(text: str) -> float:
+def _nonnegative_float(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
@@ -983,7 +982,7 @@ def _add_demo(commands, common: list) -> None:
                            f" value is at most NOISE (default {refine.target_noise:g}), then compare them")  # fmt: skip
     demo.add_argument("--refine-seconds", type=_positive_float, default=refine.max_seconds, metavar="S",
                       help=f"the refinement's cap on one render's time (default {refine.max_seconds:g} s)")
-    demo.add_argument("--refine-second-pass", type=_non_negative_float, default=refine.second_pass_seconds,
+    demo.add_argument("--refine-second-pass", type=_nonnegative_float, default=refine.second_pass_seconds,
                       metavar="S", help="then render again, at this cap a render, the shots the first pass left"
                       f" above the target noise (default {refine.second_pass_seconds:g} s; 0: no second pass)")  # fmt: skip
     demo.add_argument("--host", default="127.0.0.1",

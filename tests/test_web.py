@@ -621,6 +621,7 @@ def test_every_page_of_the_session_says_what_the_background_refinement_has_done(
     write_status(copy, SESSION, {**status, "state": "stopped", "current": None})
     (line,) = re.findall(r'<p class="note refinement stopped" id="refinement">(.*?)</p>', client.get(pages[0]).text, re.S)
     assert "stopped after fiber" in line and f"swatchlab render {SESSION} --model M --target-noise 0.2" in line
+    assert "the others show the renders they had" in line  # a first pass's, or the demo's own
     (copy / "refinement" / f"{SESSION}.json").write_text("{half a file")  # unreadable: no line, no error
     assert 'id="refinement"' not in client.get(pages[0]).text
 
